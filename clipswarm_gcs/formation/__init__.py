@@ -1,0 +1,1 @@
+"""Stage 1, text -> Formation: the CLIPSwarm search and what it needs (shapes, drawings, scorers)."""

@@ -1,0 +1,155 @@
+"""draw_formations (Algorithm 1, step 3): formations -> contour drawings, in batches.
+
+A drawing is the formation's contour as a black line on white with every robot
+as a black dot, the style the paper shows and the bundled scorer is trained on.
+The contour is the convex hull (the paper) or an alpha shape (the follow-up
+paper, arXiv 2403.13467), which can follow concave outlines such as a star.
+
+The hot loop renders into one reused uint8 buffer (allocating per call costs
+~5x more) and stamps dots with numpy indexing rather than one OpenCV call per
+robot. The canvas square [0, CANVAS]^2 (y up) maps onto the image with a small
+margin; image rows run downwards, so y is flipped here and only here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import cv2
+import numpy as np
+from scipy.spatial import Delaunay, QhullError
+
+from clipswarm_gcs.formation.types import CANVAS
+
+ContourKind = Literal["hull", "alpha"]
+CONTOURS: tuple[str, ...] = ("hull", "alpha")
+
+ALPHA_FACTOR = 2.2
+"""Alpha-shape radius in units of the robots' even spacing over their hull (see `_kept_triangles`)."""
+
+
+@dataclass
+class Drawings:
+    """A batch of drawings and the hull/interior split that steps 8-9 need."""
+
+    images: np.ndarray  # (n, size, size) uint8, 255 = white; a view into the drawer's buffer
+    on_contour: np.ndarray  # (n, m) bool: robot lies on the drawn contour
+
+
+def _kept_triangles(points: np.ndarray, factor: float) -> np.ndarray | None:
+    """Delaunay triangles (t, 3) of the alpha shape, or None when it degenerates to nothing.
+
+    A triangle is kept when its circumradius is at most `factor` times the
+    spacing the robots would have if spread evenly over their convex hull, so
+    the radius follows the formation's size and robot count, not its density
+    along the outline.
+    """
+    try:
+        simp = Delaunay(points).simplices
+    except QhullError:
+        return None
+    a, b, c = (points[simp[:, i]] for i in range(3))
+    la, lb, lc = np.linalg.norm(b - c, axis=1), np.linalg.norm(c - a, axis=1), np.linalg.norm(a - b, axis=1)
+    cross = np.abs((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
+    circumradius = la * lb * lc / np.maximum(2 * cross, 1e-12)
+    spacing = np.sqrt(cross.sum() / 2 / len(points))  # the triangulation covers the hull
+    keep = circumradius <= factor * spacing
+    return simp[keep] if keep.any() else None
+
+
+def _hull_loop(points: np.ndarray) -> np.ndarray:
+    return cv2.convexHull(points.astype(np.float32), returnPoints=False, clockwise=False).ravel()
+
+
+def region_outline(px: np.ndarray, size: int, kind: ContourKind,
+                   factor: float = ALPHA_FACTOR) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The region a formation's contour encloses, on a size x size pixel grid.
+
+    `px` are the robots in pixel coordinates (col, row). Returns the filled
+    region (uint8, 1 inside) and its outer outline(s) as fixed-point (4 fractional
+    bits) pixel polygons ready for `cv2.polylines(..., shift=4)`. Holes of an
+    alpha shape (gaps between sparse interior robots) are filled: a drawing
+    shows the outline, not the interior.
+    """
+    fixed = np.round(px * 16).astype(np.int32)
+    region = np.zeros((size, size), np.uint8)
+    tris = None if kind == "hull" else _kept_triangles(px, factor)
+    if tris is None:
+        outlines = [fixed[_hull_loop(px)]]
+        cv2.fillPoly(region, outlines, 1, shift=4)
+        return region, outlines
+    cv2.fillPoly(region, list(fixed[tris]), 1, shift=4)
+    contours, _ = cv2.findContours(region, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    cv2.drawContours(region, contours, -1, 1, cv2.FILLED)
+    return region, [c.reshape(-1, 2) * 16 for c in contours]
+
+
+def contour_mask(points: np.ndarray, kind: ContourKind, res: int = 128, extent: float = 1.6) -> np.ndarray:
+    """Filled region enclosed by a formation's contour, rasterised like `shapes.polygon_mask`.
+
+    Points are in shape units (centred, area-normalised by the caller).
+    """
+    px = (points + extent) / (2 * extent) * res
+    px[:, 1] = res - px[:, 1]
+    return region_outline(px, res, kind)[0].astype(bool)
+
+
+class Drawer:
+    """Renders batches of formations at one image size into a reused buffer."""
+
+    def __init__(self, size: int = 224, contour: ContourKind = "hull", canvas: float = CANVAS,
+                 margin: float = 0.04) -> None:
+        if contour not in CONTOURS:
+            raise ValueError(f"contour must be one of {CONTOURS}")
+        self.size, self.contour, self.canvas = size, contour, canvas
+        self.line = max(1, round(size / 112))
+        radius = max(1, round(size / 90))
+        self._margin = margin * size
+        self._scale = (size - 1 - 2 * self._margin) / canvas
+        yy, xx = np.mgrid[-radius:radius + 1, -radius:radius + 1]
+        disk = xx**2 + yy**2 <= radius**2 + radius * 0.5
+        self._disk = np.stack([yy[disk], xx[disk]], axis=1)  # (d, 2) row/col offsets
+        self._buffer = np.empty((0, size, size), np.uint8)
+        self._erode_kernel = np.ones((2 * self.line + 3,) * 2, np.uint8)
+
+    def to_pixels(self, positions: np.ndarray) -> np.ndarray:
+        """Canvas units (x right, y up) -> pixel (col, row) floats."""
+        px = self._margin + positions * self._scale
+        px[..., 1] = self.size - 1 - px[..., 1]
+        return px
+
+    def draw(self, formations: np.ndarray) -> Drawings:
+        """Draw (n, m, 2) formations; the returned images stay valid until the next call."""
+        n, m, _ = formations.shape
+        if len(self._buffer) < n:
+            self._buffer = np.empty((n, self.size, self.size), np.uint8)
+        images = self._buffer[:n]
+        images.fill(255)
+        on_contour = np.zeros((n, m), bool)
+        px = self.to_pixels(formations)
+        for i in range(n):
+            if self.contour == "hull":
+                loop = _hull_loop(px[i])
+                on_contour[i, loop] = True
+                outlines = [np.round(px[i][loop] * 16).astype(np.int32)]
+            else:
+                region, outlines = region_outline(px[i], self.size, "alpha")
+                on_contour[i] = self._near_outline(region, px[i])
+            cv2.polylines(images[i], outlines, True, 0, self.line, cv2.LINE_AA, shift=4)
+        self._stamp_dots(images, px)
+        return Drawings(images, on_contour)
+
+    def _near_outline(self, region: np.ndarray, px: np.ndarray) -> np.ndarray:
+        """Robots within a couple of pixels of the region's edge: the ones the outline passes through."""
+        inner = cv2.erode(region, self._erode_kernel)
+        rc = np.clip(np.round(px[:, ::-1]).astype(np.int64), 0, self.size - 1)
+        return inner[rc[:, 0], rc[:, 1]] == 0
+
+    def _stamp_dots(self, images: np.ndarray, px: np.ndarray) -> None:
+        n, m, _ = px.shape
+        rc = np.round(px[..., ::-1]).astype(np.int64)  # (n, m, 2) row, col
+        pts = rc[:, :, None, :] + self._disk[None, None]  # (n, m, d, 2)
+        np.clip(pts, 0, self.size - 1, out=pts)
+        img = np.broadcast_to(np.arange(n)[:, None, None], pts.shape[:3])
+        images[img, pts[..., 0], pts[..., 1]] = 0
