@@ -1,0 +1,333 @@
+"""The fleet/show file: which vehicles, where each one stands, where the show is, how hard they may fly.
+
+One YAML file (schema below, validated by pydantic) describes a whole show:
+
+    version: 1
+    vehicles:                       # or leave out and give `sitl.count`: a ground grid is made
+      - {name: drone-1, url: "udpin://127.0.0.1:14540", sysid: 1, home: {east: 0, north: 0}}
+      - {url: "udpin://127.0.0.1:14541", sysid: 2, home: {lat: 47.39776, lon: 8.54566}}
+    sitl: {kind: fake, count: 8, port_base: 14540, single_port: false, seed: 0, faults: {}}
+    show: {origin: {lat: 47.397742, lon: 8.545594, alt: 488}, heading: 0, plane: vertical,
+           center: [0, 0], altitude: 25, size: 30, hold: 10}
+    limits: {min_separation: 3, max_speed_xy: 10, max_speed_up: 2, ...}
+
+Frames (see `clipswarm_gcs.planning.frames`): homes and the show centre are in the show frame,
+ENU metres at the show origin; a geodetic home needs `show.origin`. A vehicle's home is where
+it boots: the origin of its PX4 local NED frame. Mistakes raise `UserError` naming the file
+and the field.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+from pydantic import (BaseModel, ConfigDict, Field, NonNegativeFloat, PositiveFloat, ValidationError,
+                      model_validator)
+
+from clipswarm_gcs import px4
+from clipswarm_gcs.errors import UserError
+from clipswarm_gcs.planning.frames import enu_to_geodetic, geodetic_to_enu
+from clipswarm_gcs.sim.faults import Faults
+
+FORMAT_VERSION = 1
+MAX_SYSID = 255
+URL_SCHEMES = ("udpin://", "udpout://", "tcpin://", "tcpout://", "serial://")
+DEMO_FLEET_SIZE = 8
+DEFAULT_GRID_SPACING = 5.0
+"""Ground-grid spacing (m) of generated fleets: above 3 m * sqrt(2), so that the collision-free
+straight-line transfer (CAPT) holds from the grid with Skybrush's 3 m minimum distance."""
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class GeoPoint(_Model):
+    """A WGS-84 point: latitude and longitude in degrees, altitude in metres above mean sea level."""
+
+    lat: float = Field(ge=-90, le=90)
+    lon: float = Field(ge=-180, le=180)
+    alt: float = 0.0
+
+
+class Home(_Model):
+    """Where a vehicle boots and lands: `east`/`north` (/`up`) in the show frame, or `lat`/`lon` (/`alt`)."""
+
+    east: float | None = None
+    north: float | None = None
+    up: float | None = None
+    lat: float | None = Field(default=None, ge=-90, le=90)
+    lon: float | None = Field(default=None, ge=-180, le=180)
+    alt: float | None = None
+
+    @model_validator(mode="after")
+    def _one_form(self) -> "Home":
+        local = [v is not None for v in (self.east, self.north, self.up)]
+        geo = [v is not None for v in (self.lat, self.lon, self.alt)]
+        if any(local) and any(geo):
+            raise ValueError("give a home either as east/north/up or as lat/lon/alt, not both")
+        if any(geo) and not (geo[0] and geo[1]):
+            raise ValueError("a geodetic home needs both lat and lon")
+        if not any(geo) and not (local[0] and local[1]):
+            raise ValueError("a home needs east and north (metres in the show frame) or lat and lon")
+        return self
+
+    @property
+    def geodetic(self) -> bool:
+        return self.lat is not None
+
+
+class Vehicle(_Model):
+    """One vehicle: how to reach it (MAVSDK connection URL, MAVLink system id) and its home."""
+
+    name: str = ""  # empty: "drone-<sysid>"
+    url: str
+    sysid: int = Field(ge=1, le=MAX_SYSID)
+    home: Home
+
+    @model_validator(mode="after")
+    def _check(self) -> "Vehicle":
+        if not self.url.startswith(URL_SCHEMES):
+            raise ValueError(f"url {self.url!r} is not a MAVSDK connection URL ({', '.join(URL_SCHEMES)})")
+        if not self.name:
+            self.name = f"drone-{self.sysid}"
+        return self
+
+
+class SitlConfig(_Model):
+    """A simulated fleet to start before flying. `faults`: per vehicle (sysid or name, `"*"` for
+    all) the fake autopilot's `Faults` (e.g. `{3: {link_lost_at: 12}, drone-2: {refuse_arming: true}}`);
+    `params`: PX4 parameters every fake vehicle boots with (e.g. `{MPC_TKO_SPEED: 3}`)."""
+
+    kind: Literal["fake"] = "fake"
+    count: int = Field(ge=1, le=5000)
+    port_base: int = Field(default=px4.API_PORT_BASE, ge=1024, le=60000)
+    single_port: bool = False
+    seed: int = 0
+    spacing: PositiveFloat = DEFAULT_GRID_SPACING
+    faults: dict[int | str, Faults] = Field(default_factory=dict)
+    params: dict[str, float] = Field(default_factory=dict)
+
+
+class ShowGeometry(_Model):
+    """Where and how big the formation appears.
+
+    - `center`: (east, north) of the shape's centre in the show frame; `altitude`: its height (m).
+    - `plane`: `horizontal` (the canvas lies flat at `altitude`, canvas up = `heading`) or
+      `vertical` (the canvas stands upright, seen un-mirrored by someone looking along `heading`).
+    - `heading`: compass degrees, clockwise from north.
+    - `size`: the span of the shape's larger side (m); the formation is scaled to it, and refused
+      if its closest points would then be nearer than `limits.min_separation`.
+    - `layer_spacing`: distance between the altitude (or depth) layers used to keep crossing
+      vehicles apart; at least `limits.min_separation`.
+    - `hold`: seconds in each formation; `sample_hz`: rate of the stored trajectories;
+      `csv_fps`: rate of the Skybrush CSV export.
+    """
+
+    origin: GeoPoint | None = None
+    heading: float = 0.0
+    plane: Literal["horizontal", "vertical"] = "vertical"
+    center: tuple[float, float] = (0.0, 0.0)
+    altitude: PositiveFloat = 25.0
+    size: PositiveFloat = 30.0
+    layer_spacing: PositiveFloat = 4.0
+    hold: NonNegativeFloat = 10.0
+    sample_hz: float = Field(default=10.0, ge=10.0, le=100.0)
+    csv_fps: PositiveFloat = 4.0
+
+
+class Limits(_Model):
+    """Flight envelope: the planner flies inside it, the safety check enforces it.
+
+    Defaults are Skybrush Studio's safety-check defaults (min distance 3 m, altitude 150 m,
+    XY 10 m/s, Z 2 m/s, 4 m/s^2, no sideways motion below 2.5 m). Altitudes are show-frame z
+    (metres above the show origin). `geofence`: optional polygon of (east, north) vertices.
+    """
+
+    min_separation: PositiveFloat = 3.0
+    max_speed_xy: PositiveFloat = 10.0
+    max_speed_up: PositiveFloat = 2.0
+    max_speed_down: PositiveFloat = 2.0
+    max_acceleration: PositiveFloat = 4.0
+    max_jerk: PositiveFloat = 5.0
+    min_altitude: NonNegativeFloat = 2.5
+    max_altitude: PositiveFloat = 150.0
+    geofence: list[tuple[float, float]] | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> "Limits":
+        if self.min_altitude >= self.max_altitude:
+            raise ValueError(f"min_altitude {self.min_altitude} must be below max_altitude {self.max_altitude}")
+        if self.geofence is not None:
+            poly = np.asarray(self.geofence, float)
+            if len(poly) < 3:
+                raise ValueError("geofence needs at least 3 (east, north) vertices")
+            x, y = poly[:, 0], poly[:, 1]
+            if abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) / 2 < 1.0:
+                raise ValueError("geofence polygon has (almost) no area")
+        return self
+
+
+class FleetConfig(_Model):
+    """A validated fleet/show file. `vehicles` is always filled (generated from `sitl` if omitted)."""
+
+    version: Literal[1] = FORMAT_VERSION
+    vehicles: list[Vehicle] = Field(default_factory=list)
+    sitl: SitlConfig | None = None
+    show: ShowGeometry = ShowGeometry()
+    limits: Limits = Limits()
+
+    @model_validator(mode="after")
+    def _check(self) -> "FleetConfig":
+        if not self.vehicles:
+            if self.sitl is None:
+                raise ValueError("no vehicles: list them under `vehicles`, or give `sitl: {count: N}`")
+            self.vehicles = grid_vehicles(self.sitl.count, spacing=self.sitl.spacing,
+                                          port_base=self.sitl.port_base, single_port=self.sitl.single_port)
+        elif self.sitl is not None and self.sitl.count != len(self.vehicles):
+            raise ValueError(f"sitl.count is {self.sitl.count} but {len(self.vehicles)} vehicles are listed")
+        for what, values in (("url and sysid", [(v.url, v.sysid) for v in self.vehicles]),
+                             ("name", [v.name for v in self.vehicles])):
+            seen: set = set()
+            for value in values:
+                if value in seen:
+                    raise ValueError(f"two vehicles have the same {what} {value!r}; each needs its own")
+                seen.add(value)
+        if self.show.layer_spacing < self.limits.min_separation:
+            raise ValueError(f"show.layer_spacing {self.show.layer_spacing} m is below limits.min_separation "
+                             f"{self.limits.min_separation} m; layers would not keep vehicles apart")
+        if self.show.origin is None and any(v.home.geodetic for v in self.vehicles):
+            raise ValueError("geodetic homes (lat/lon) need show.origin {lat, lon, alt}")
+        homes = self.homes()
+        _check_home_spacing(self.vehicles, homes, self.limits.min_separation)
+        if self.limits.geofence is not None:
+            from clipswarm_gcs.planning.geometry import points_in_polygon
+
+            outside = ~points_in_polygon(homes[:, :2], np.asarray(self.limits.geofence, float))
+            if outside.any():
+                i = int(np.argmax(outside))
+                raise ValueError(f"the home of {self.vehicles[i].name} (east {homes[i, 0]:.1f}, north "
+                                 f"{homes[i, 1]:.1f}) is outside limits.geofence; widen the fence or move it")
+        return self
+
+    @property
+    def names(self) -> list[str]:
+        return [v.name for v in self.vehicles]
+
+    @property
+    def sysids(self) -> list[int]:
+        return [v.sysid for v in self.vehicles]
+
+    def homes(self) -> np.ndarray:
+        """(N, 3) homes in the show frame (ENU m): each vehicle's NED origin and landing point."""
+        out = np.zeros((len(self.vehicles), 3))
+        for i, v in enumerate(self.vehicles):
+            h = v.home
+            if h.geodetic:
+                o = self.show.origin
+                alt = o.alt if h.alt is None else h.alt
+                out[i] = geodetic_to_enu(h.lat, h.lon, alt, (o.lat, o.lon, o.alt))
+            else:
+                out[i] = (h.east, h.north, h.up or 0.0)
+        return out
+
+    def homes_geodetic(self) -> np.ndarray:
+        """(N, 3) homes as (lat, lon, alt AMSL), e.g. for PX4_HOME_LAT/LON/ALT of SITL instances."""
+        if self.show.origin is None:
+            raise UserError("geodetic homes need show.origin {lat, lon, alt} in the fleet file")
+        o = self.show.origin
+        return enu_to_geodetic(self.homes(), (o.lat, o.lon, o.alt))
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.model_dump(mode="json")
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], source: str = "fleet file") -> "FleetConfig":
+        """Validate a parsed fleet file; errors become one `UserError` naming `source` and the fields."""
+        try:
+            return cls.model_validate(data)
+        except ValidationError as err:
+            raise UserError(f"{source}: " + "; ".join(_describe(e) for e in err.errors())) from None
+
+    @classmethod
+    def demo(cls) -> "FleetConfig":
+        """The built-in fleet for demos and `plan` without --fleet: what sitl/fleet-fake.yaml holds
+        (8 fake vehicles on a 5 m grid, the show frame anchored at PX4 SITL's default home)."""
+        origin = {"lat": px4.SITL_HOME_LAT_DEG, "lon": px4.SITL_HOME_LON_DEG, "alt": px4.SITL_HOME_ALT_M}
+        return cls.grid(DEMO_FLEET_SIZE, show={"origin": origin})
+
+    @classmethod
+    def grid(cls, count: int, **sections: Any) -> "FleetConfig":
+        """A fake SITL fleet of `count` vehicles on a ground grid (PX4 SITL ports and sysids)."""
+        return cls.from_dict({"sitl": {"kind": "fake", "count": count}, **sections}, source="generated fleet")
+
+
+def _describe(error: dict[str, Any]) -> str:
+    where = ".".join(str(p) for p in error["loc"]) or "(top level)"
+    msg = error["msg"].removeprefix("Value error, ")
+    if error["type"] == "extra_forbidden":
+        msg = "unknown field (check its spelling)"
+    return f"{where}: {msg}"
+
+
+def _check_home_spacing(vehicles: list[Vehicle], homes: np.ndarray, min_sep: float) -> None:
+    """Homes must be min_separation apart: vehicles take off and land vertically over them."""
+    if len(homes) < 2:
+        return
+    from scipy.spatial import cKDTree
+
+    dist, idx = cKDTree(homes).query(homes, k=2)
+    i = int(np.argmin(dist[:, 1]))
+    if dist[i, 1] < min_sep:
+        j = int(idx[i, 1])
+        raise ValueError(f"homes of {vehicles[i].name} and {vehicles[j].name} are {dist[i, 1]:.2f} m apart, "
+                         f"closer than limits.min_separation {min_sep} m; spread them out")
+
+
+def grid_positions(count: int, spacing: float = DEFAULT_GRID_SPACING) -> np.ndarray:
+    """(count, 2) east/north points of a near-square ground grid centred on the show origin."""
+    cols = math.ceil(math.sqrt(count))
+    rows = math.ceil(count / cols)
+    i = np.arange(count)
+    east = (i % cols - (cols - 1) / 2) * spacing
+    north = (i // cols - (rows - 1) / 2) * spacing
+    return np.stack([east, north], axis=1)
+
+
+def grid_vehicles(count: int, *, spacing: float = DEFAULT_GRID_SPACING, port_base: int = px4.API_PORT_BASE,
+                  single_port: bool = False, host: str = "127.0.0.1") -> list[Vehicle]:
+    """`count` vehicles on a ground grid, numbered like PX4 SITL instances 0..count-1:
+    sysid i+1, and each listening on PX4's API port for instance i (shifted to `port_base`),
+    or all on `port_base` when `single_port` (told apart by sysid). MAVLink has 255 system ids:
+    beyond them (large fleets for planning only) vehicle i gets port_base + i and sysid i % 255 + 1."""
+    if single_port and count > MAX_SYSID:
+        raise UserError(f"one port tells at most {MAX_SYSID} vehicles apart (by sysid); "
+                        f"{count} need single_port: false")
+    out = []
+    for i, (east, north) in enumerate(grid_positions(count, spacing)):
+        if i >= MAX_SYSID:
+            port, sysid = port_base + i, i % MAX_SYSID + 1
+        else:
+            port = port_base if single_port else port_base + px4.sitl_api_port(i) - px4.API_PORT_BASE
+            sysid = px4.sitl_system_id(i)
+        out.append(Vehicle(name=f"drone-{i + 1}", url=f"udpin://{host}:{port}", sysid=sysid,
+                           home=Home(east=round(float(east), 3), north=round(float(north), 3))))
+    return out
+
+
+def load_fleet(path: str | Path) -> FleetConfig:
+    """Read and validate a fleet/show YAML file."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise UserError(f"fleet file {path} does not exist; see sitl/fleet-fake.yaml for an example") from None
+    except yaml.YAMLError as err:
+        raise UserError(f"fleet file {path} is not valid YAML: {err}".replace("\n", " ")) from None
+    if not isinstance(data, dict):
+        raise UserError(f"fleet file {path} must be a YAML mapping with `vehicles`, `show`, `limits`")
+    return FleetConfig.from_dict(data, source=str(path))

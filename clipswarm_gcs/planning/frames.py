@@ -1,0 +1,82 @@
+"""The coordinate frames of a show, and the one place that converts between them.
+
+- **show frame**: ENU at the show origin, metres: x east, y north, z up. Plans, homes,
+  formation targets and the Skybrush export live here. `show.heading` only rotates the
+  shape inside this frame; it never rotates the frame.
+- **vehicle NED**: PX4's local frame of one vehicle: x north, y east, z down, metres, with its
+  origin at the vehicle's boot position (its `home` in the fleet file). Offboard setpoints
+  (SET_POSITION_TARGET_LOCAL_NED) are in this frame, so each vehicle gets its own numbers.
+- **geodetic**: WGS-84 latitude/longitude (degrees) and altitude (m above mean sea level),
+  mapped to the show frame on the local tangent plane at the show origin. Up is the altitude
+  difference; the horizontal mapping is good to centimetres across a show site (a few km).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+WGS84_A = 6378137.0
+"""Semi-major axis (m)."""
+WGS84_E2 = 6.69437999014e-3
+"""First eccentricity squared."""
+
+
+def _radii(lat0_deg: float, alt0: float) -> tuple[float, float]:
+    """Meridional and prime-vertical radii of curvature (m) at the origin, plus its altitude."""
+    s = math.sin(math.radians(lat0_deg))
+    w = 1.0 - WGS84_E2 * s * s
+    return WGS84_A * (1.0 - WGS84_E2) / w**1.5 + alt0, WGS84_A / math.sqrt(w) + alt0
+
+
+def geodetic_to_enu(lat: np.ndarray | float, lon: np.ndarray | float, alt: np.ndarray | float,
+                    origin: tuple[float, float, float]) -> np.ndarray:
+    """Geodetic points -> show frame (..., 3) relative to `origin` = (lat, lon, alt)."""
+    lat0, lon0, alt0 = origin
+    r_m, r_n = _radii(lat0, alt0)
+    lat, lon, alt = np.asarray(lat, float), np.asarray(lon, float), np.asarray(alt, float)
+    lat_mid = np.radians((lat + lat0) / 2.0)
+    east = np.radians(lon - lon0) * r_n * np.cos(lat_mid)
+    north = np.radians(lat - lat0) * r_m
+    return np.stack(np.broadcast_arrays(east, north, alt - alt0), axis=-1)
+
+
+def enu_to_geodetic(enu: np.ndarray, origin: tuple[float, float, float]) -> np.ndarray:
+    """Show frame (..., 3) -> (..., 3) of (lat, lon, alt); the exact inverse of `geodetic_to_enu`."""
+    lat0, lon0, alt0 = origin
+    r_m, r_n = _radii(lat0, alt0)
+    enu = np.asarray(enu, float)
+    lat = lat0 + np.degrees(enu[..., 1] / r_m)
+    lon = lon0 + np.degrees(enu[..., 0] / (r_n * np.cos(np.radians((lat + lat0) / 2.0))))
+    return np.stack([lat, lon, alt0 + enu[..., 2]], axis=-1)
+
+
+def enu_to_ned(points: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """Show-frame points (..., 3) -> a vehicle's NED, whose origin (its home) is `origin` (show frame)."""
+    d = np.asarray(points, float) - np.asarray(origin, float)
+    return np.stack([d[..., 1], d[..., 0], -d[..., 2]], axis=-1)
+
+
+def ned_to_enu(points: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """A vehicle's NED points (..., 3) -> show frame, given its NED origin in the show frame."""
+    p = np.asarray(points, float)
+    return np.stack([p[..., 1], p[..., 0], -p[..., 2]], axis=-1) + np.asarray(origin, float)
+
+
+def enu_to_ned_vector(vectors: np.ndarray) -> np.ndarray:
+    """Velocities or other free vectors (..., 3): ENU -> NED (no origin)."""
+    v = np.asarray(vectors, float)
+    return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
+
+
+def heading_axes(heading_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """(right, forward) unit vectors in the show frame for a compass heading (deg, clockwise from north).
+
+    `forward` points along the heading; `right` is 90 degrees clockwise from it, so a viewer
+    looking along the heading has `right` on their right. Heading 0: forward north, right east.
+    """
+    h = math.radians(heading_deg)
+    forward = np.array([math.sin(h), math.cos(h), 0.0])
+    right = np.array([math.cos(h), -math.sin(h), 0.0])
+    return right, forward

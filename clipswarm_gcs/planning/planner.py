@@ -1,0 +1,260 @@
+"""Formations -> Plan: takeoff, transit, hold, transitions, return and landing, checked.
+
+A show flies the fleet from its start positions (the homes on the ground, or wherever the
+vehicles are when re-planning) through each formation and back home. Every move between two
+configurations (ground -> formation, formation -> formation, formation -> ground) has three
+synchronised phases:
+
+1. leave (`takeoff` from the ground): each vehicle moves along its start's normal to its cruise
+   start. From the ground that is straight up, to the altitude of its target plus its layer.
+2. cruise (`transit`, `transition`, `return`): every vehicle on its straight line, one common
+   jerk-limited profile (CAPT), all arriving together.
+3. arrive (`approach`, `land`): along the goal's normal into the goal.
+
+The normal of the ground and of a horizontal shape is up; that of a vertical shape is its
+heading (vehicles queue behind it). Moving along a plane's normal keeps every pair exactly as
+far apart as in that plane, so phases 1 and 3 are safe whenever homes and shape points are
+`min_separation` apart (which the fleet file and `geometry` enforce). In phase 2 each pair's
+relative motion is a straight line, so its closest approach is computed exactly for every pair;
+vehicles that would come too close are moved to other layers, `layer_spacing` apart along the
+normals, each to the lowest layer whose cruise clears every vehicle already placed (exact test).
+For horizontal shapes a free layer always exists, as different layers stay that far apart
+vertically all through the cruise. Whatever the planner did, the sampled plan then goes through
+the independent safety check (`safety.check`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from time import perf_counter
+
+import numpy as np
+
+from clipswarm_gcs.errors import UserError
+from clipswarm_gcs.fleet.config import FleetConfig, Limits
+from clipswarm_gcs.formation.types import Formation
+from clipswarm_gcs.planning.assign import METHODS, Method, assign
+from clipswarm_gcs.planning.geometry import UP, place_formation
+from clipswarm_gcs.planning.safety import check
+from clipswarm_gcs.planning.trajectory import Motion, capt_move, hold, line_moves
+from clipswarm_gcs.planning.types import Phase, Plan
+
+MAX_LAYERS = 8
+"""Layers tried per vehicle before leaving a conflict to the safety check."""
+MARGIN = 0.01
+"""Metres added to min_separation when looking for conflicts, so rounding cannot tip a pair under it."""
+
+
+@dataclass(frozen=True)
+class PlanOptions:
+    assignment: Method = "sum"  # "sum": min total squared distance; "bottleneck": min longest flight first
+    repair: bool = True  # put vehicles whose straight moves would pass too close on separate layers
+
+    def __post_init__(self) -> None:
+        if self.assignment not in METHODS:
+            raise UserError(f"unknown assignment {self.assignment!r}; use one of: {', '.join(METHODS)}")
+
+
+def closest_approach(a: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Closest distance of relative motions a + beta * d, beta in [0, 1]; (..., 3) -> (...)."""
+    dd = np.einsum("...k,...k->...", d, d)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        beta = np.where(dd > 0, np.clip(-np.einsum("...k,...k->...", a, d) / dd, 0.0, 1.0), 0.0)
+    return np.linalg.norm(a + beta[..., None] * d, axis=-1)
+
+
+def cruise_conflicts(starts: np.ndarray, goals: np.ndarray, min_sep: float, block: int = 256) -> np.ndarray:
+    """(P, 2) pairs i < j that pass nearer than `min_sep` when all move on straight lines with one
+    common time scaling: their relative position a + beta * (b - a) is a segment, so the closest
+    approach is exact, whatever beta(t) is."""
+    n = len(starts)
+    found = [np.zeros((0, 2), int)]
+    for lo in range(0, n, block):
+        hi = min(lo + block, n)
+        a = starts[lo:hi, None, :] - starts[None, :, :]  # (B, n, 3)
+        d = (goals[lo:hi, None, :] - goals[None, :, :]) - a
+        i, j = np.nonzero(closest_approach(a, d) < min_sep)
+        i += lo
+        keep = j > i
+        found.append(np.stack([i[keep], j[keep]], axis=1))
+    return np.concatenate(found)
+
+
+def choose_layers(starts: np.ndarray, goals: np.ndarray, step_s: np.ndarray, step_g: np.ndarray,
+                  moving: np.ndarray, min_sep: float) -> np.ndarray:
+    """A layer per vehicle such that no two cruise segments pass nearer than `min_sep`.
+
+    Segment i runs from starts[i] + layer * step_s[i] to goals[i] + layer * step_g[i]. Vehicles
+    without conflicts keep layer 0; the others, most conflicted first, each take the lowest layer
+    whose segment clears every vehicle already placed (exact test), or, if none of MAX_LAYERS
+    does, the one that comes closest (the safety check then reports it).
+    """
+    n = len(starts)
+    layer = np.zeros(n, int)
+    pairs = cruise_conflicts(starts, goals, min_sep)
+    if len(pairs) == 0:
+        return layer
+    degree = np.bincount(pairs.ravel(), minlength=n)
+    involved = np.flatnonzero((degree > 0) & moving)
+    placed = np.ones(n, bool)
+    placed[involved] = False
+    c_s, c_g = starts.copy(), goals.copy()
+    for v in involved[np.argsort(-degree[involved], kind="stable")]:
+        best = (-np.inf, 0)
+        for k in range(MAX_LAYERS):
+            s, g = starts[v] + k * step_s[v], goals[v] + k * step_g[v]
+            gap = closest_approach(s - c_s[placed], (g - c_g[placed]) - (s - c_s[placed])).min(initial=np.inf)
+            best = max(best, (gap, -k))
+            if gap >= min_sep:
+                break
+        layer[v] = -best[1]
+        c_s[v], c_g[v] = starts[v] + layer[v] * step_s[v], goals[v] + layer[v] * step_g[v]
+        placed[v] = True
+    return layer
+
+
+@dataclass(frozen=True)
+class Move:
+    """One move of the whole fleet: leave -> cruise -> arrive, and the layer of each vehicle."""
+
+    leave: Motion
+    cruise: Motion
+    arrive: Motion
+    layers: np.ndarray  # (n,) int
+
+
+def layered_move(starts: np.ndarray, goals: np.ndarray, limits: Limits, *, dt: float, layer_spacing: float,
+                 start_normal: np.ndarray, goal_normal: np.ndarray, start_offset: np.ndarray | None = None,
+                 goal_offset: np.ndarray | None = None, moving: np.ndarray | None = None, repair: bool = True,
+                 velocities: np.ndarray | None = None) -> Move:
+    """Move vehicles from `starts` to `goals` (n, 3), both in the show frame, in three phases.
+
+    Cruise endpoints: starts + (start_offset + layer * layer_spacing) * start_normal, and the same
+    at the goal side. Vehicles not `moving` stay put (and count as obstacles).
+    """
+    n = len(starts)
+    moving = np.ones(n, bool) if moving is None else moving
+    n_s, n_g = np.broadcast_to(start_normal, (n, 3)), np.broadcast_to(goal_normal, (n, 3))
+    off_s = np.zeros(n) if start_offset is None else start_offset
+    off_g = np.zeros(n) if goal_offset is None else goal_offset
+    m = moving[:, None]
+
+    c_s = np.where(m, starts + off_s[:, None] * n_s, starts)
+    c_g = np.where(m, goals + off_g[:, None] * n_g, starts)
+    step_s, step_g = np.where(m, layer_spacing * n_s, 0.0), np.where(m, layer_spacing * n_g, 0.0)
+    layer = (choose_layers(c_s, c_g, step_s, step_g, moving, limits.min_separation + MARGIN) if repair
+             else np.zeros(n, int))
+    c_s, c_g = c_s + layer[:, None] * step_s, c_g + layer[:, None] * step_g
+    end = np.where(m, goals, starts)
+    return Move(leave=line_moves(starts, c_s, limits, dt, velocities),
+                cruise=capt_move(c_s, c_g, limits, dt),
+                arrive=line_moves(c_g, end, limits, dt), layers=layer)
+
+
+class Timeline:
+    """Phases laid end to end on one sample grid, then sampled into (T, n, 3) arrays."""
+
+    def __init__(self, start: np.ndarray, dt: float):
+        self.start, self.dt = start, dt
+        self.items: list[tuple[str, Motion, int | None, int]] = []
+
+    def add(self, name: str, motion: Motion, formation: int | None = None, layers: int = 1) -> None:
+        if motion.duration > 0:
+            self.items.append((name, motion, formation, layers))
+
+    def add_move(self, names: tuple[str, str, str], move: Move, formation: int | None) -> None:
+        layers = int(move.layers.max(initial=0)) + 1
+        for name, motion in zip(names, (move.leave, move.cruise, move.arrive)):
+            self.add(name, motion, formation, layers)
+
+    def sample(self) -> tuple[np.ndarray, np.ndarray, list[Phase]]:
+        steps = [round(motion.duration / self.dt) for _, motion, _, _ in self.items]
+        n_t = sum(steps) + 1
+        pos = np.empty((n_t, *self.start.shape))
+        vel = np.zeros_like(pos)
+        pos[0] = self.start
+        phases, k0 = [], 0
+        for (name, motion, formation, layers), s in zip(self.items, steps):
+            idx = np.arange(k0, k0 + s + 1)
+            pos[idx], vel[idx] = motion.sample((idx - k0) * self.dt)
+            phases.append(Phase(name, round(k0 * self.dt, 9), round((k0 + s) * self.dt, 9), formation, layers))
+            k0 += s
+        return pos, vel, phases
+
+
+def plan_show(fleet: FleetConfig, formations: list[Formation], options: PlanOptions = PlanOptions(),
+              starts: np.ndarray | None = None, velocities: np.ndarray | None = None,
+              timings: dict[str, float] | None = None) -> Plan:
+    """Plan the fleet through `formations` and back home; `starts`/`velocities` (N, 3) default to
+    everyone at rest at home (show frame). The returned plan carries its safety report.
+    `timings`, if given, receives the seconds spent in assignment, trajectories and safety check."""
+    clock = timings if timings is not None else {}
+    for stage in ("assignment", "trajectories", "safety"):
+        clock[stage] = 0.0
+    start = perf_counter()
+    if not formations:
+        raise UserError("no formation to plan; give a prompt or --formation FILE")
+    show, limits = fleet.show, fleet.limits
+    dt = 1.0 / show.sample_hz
+    homes = fleet.homes()
+    placed = [place_formation(f, show, limits) for f in formations]
+    counts = sorted({len(p.targets) for p in placed})
+    if len(counts) > 1:
+        raise UserError(f"the formations have {', '.join(map(str, counts))} points; every formation of a show "
+                        "needs the same number (search them with the same robot count)")
+    current = homes.copy() if starts is None else np.asarray(starts, float)
+    if current.shape != homes.shape:
+        raise UserError(f"start positions have shape {current.shape}, the fleet needs {homes.shape}")
+    n = len(homes)
+    timeline = Timeline(current, dt)
+    common = dict(dt=dt, layer_spacing=show.layer_spacing, repair=options.repair)
+
+    assignment: list[list[int]] = []
+    layers: list[list[int]] = []
+    active = np.zeros(n, bool)
+    normal: np.ndarray = UP
+    for k, shape in enumerate(placed):
+        t0 = perf_counter()
+        if k == 0:  # takeoff climbs to each target's altitude, so only the horizontal part is to choose
+            target = assign(current[:, :2], shape.targets[:, :2], options.assignment)
+            active = target >= 0
+        else:
+            target = np.full(n, -1)
+            target[active] = assign(current[active], shape.targets, options.assignment)
+        clock["assignment"] += perf_counter() - t0
+        goals = current.copy()
+        goals[active] = shape.targets[target[active]]
+        if k == 0:
+            move = layered_move(current, goals, limits, start_normal=UP, goal_normal=shape.normal,
+                                start_offset=np.where(active, goals[:, 2] - current[:, 2], 0.0),
+                                moving=active, velocities=velocities, **common)
+            names = ("takeoff", "transit", "approach")
+        else:
+            move = layered_move(current, goals, limits, start_normal=normal, goal_normal=shape.normal,
+                                moving=active, **common)
+            names = ("leave", "transition", "approach")
+        timeline.add_move(names, move, k)
+        timeline.add("hold", hold(goals, show.hold, dt), k)
+        assignment.append(target.tolist())
+        layers.append(move.layers.tolist())
+        current, normal = goals, shape.normal
+
+    move = layered_move(current, homes, limits, start_normal=normal, goal_normal=UP,
+                        goal_offset=np.where(active, current[:, 2] - homes[:, 2], 0.0), moving=active, **common)
+    timeline.add_move(("leave", "return", "land"), move, None)
+    layers.append(move.layers.tolist())
+
+    positions, vels, phases = timeline.sample()
+    vehicles = [{"index": i, "name": v.name, "sysid": v.sysid, "url": v.url,
+                 "home": np.round(homes[i], 4).tolist(), "active": bool(active[i])}
+                for i, v in enumerate(fleet.vehicles)]
+    plan = Plan(vehicles=vehicles, formations=[p.to_dict() for p in placed], assignment=assignment, phases=phases,
+                sample_hz=show.sample_hz, positions=positions, velocities=vels,
+                limits=limits.model_dump(mode="json"), show=show.model_dump(mode="json"),
+                options={"assignment": options.assignment, "repair": options.repair, "layers": layers},
+                fleet=fleet.to_dict())
+    t0 = perf_counter()
+    plan.safety = check(plan.positions, plan.velocities, plan.sample_hz, limits)
+    clock["safety"] = perf_counter() - t0
+    clock["trajectories"] = perf_counter() - start - clock["assignment"] - clock["safety"]
+    return plan

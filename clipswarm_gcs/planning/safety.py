@@ -1,0 +1,203 @@
+"""The safety check every plan passes before anything flies: vectorised over vehicles and samples.
+
+It looks only at the sampled trajectories (positions and velocities in the show frame at a
+fixed rate of at least 10 Hz), not at how the planner made them, and checks for every sample:
+
+- separation: the distance between every pair of vehicles (a k-d tree per distinct sample);
+- speeds: horizontal, climb and descent, by finite differences of the positions;
+- acceleration: finite differences of the velocities (magnitude);
+- floor: no sideways motion below `min_altitude` (Skybrush's rule: take off and land vertically);
+- ceiling: altitude at most `max_altitude`; geofence: inside the polygon, if one is set.
+
+Finite differences average over a sample interval, so they never exceed the true extremes of
+a smooth trajectory; a small relative tolerance absorbs rounding. Each violation names the
+vehicles, the time of its worst value and that value.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from clipswarm_gcs.fleet.config import Limits
+from clipswarm_gcs.planning.geometry import distance_to_polygon, points_in_polygon
+
+REL_TOL = 1e-6
+"""Relative slack on every limit, for floating-point rounding."""
+RESOLUTION = 1e-4
+"""Rounding of the stored samples (m, m/s): a finite difference over dt may be off by about RESOLUTION / dt."""
+SIDEWAYS_SPEED = 0.05
+"""Horizontal speed (m/s) that counts as sideways motion below the floor."""
+
+KINDS = {  # kind -> (what is measured, unit, how the value compares with the limit when broken)
+    "separation": ("pair distance", "m", "<"),
+    "speed_xy": ("horizontal speed", "m/s", ">"),
+    "speed_up": ("climb speed", "m/s", ">"),
+    "speed_down": ("descent speed", "m/s", ">"),
+    "acceleration": ("acceleration", "m/s^2", ">"),
+    "floor": ("altitude while moving sideways", "m", "<"),
+    "ceiling": ("altitude", "m", ">"),
+    "geofence": ("distance outside the geofence", "m", ">"),
+}
+
+
+@dataclass
+class Violation:
+    """One broken limit: who, when (worst, first, last sample time) and how badly."""
+
+    kind: str
+    vehicles: list[int]
+    t: float
+    value: float
+    limit: float
+    t_first: float
+    t_last: float
+
+    def describe(self, names: list[str] | None = None) -> str:
+        who = " & ".join(names[i] if names else f"#{i}" for i in self.vehicles)
+        what, unit, rel = KINDS[self.kind]
+        return (f"{who}: {what} {self.value:.2f} {unit} {rel} limit {self.limit:.2f} at t={self.t:.1f} s "
+                f"(between {self.t_first:.1f} and {self.t_last:.1f} s)")
+
+
+@dataclass
+class SafetyReport:
+    """What the check measured over the whole plan, and every limit that was broken."""
+
+    sample_hz: float
+    duration: float
+    vehicles: int
+    limits: dict[str, Any]
+    min_distance: float
+    min_distance_t: float
+    min_distance_pair: list[int]
+    max_speed_xy: float
+    max_speed_up: float
+    max_speed_down: float
+    max_acceleration: float
+    max_altitude: float
+    violations: list[Violation] = field(default_factory=list)
+    closest: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (T,) closest pair distance per sample
+
+    @property
+    def ok(self) -> bool:
+        return not self.violations
+
+    def worst(self, kind: str) -> Violation | None:
+        found = [v for v in self.violations if v.kind == kind]
+        if not found:
+            return None
+        return min(found, key=lambda v: v.value) if kind == "separation" else max(found, key=lambda v: v.value)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON (no distance at all, as for a single vehicle, is null)."""
+        d = asdict(self)
+        d["closest"] = [round(c, 4) if np.isfinite(c) else None for c in self.closest.tolist()]
+        d["min_distance"] = self.min_distance if np.isfinite(self.min_distance) else None
+        d["ok"] = self.ok
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "SafetyReport":
+        d = {k: v for k, v in d.items() if k != "ok"}
+        d["violations"] = [Violation(**v) for v in d.get("violations", [])]
+        d["closest"] = np.array([np.inf if c is None else c for c in d.get("closest", [])], float)
+        d["min_distance"] = np.inf if d.get("min_distance") is None else d["min_distance"]
+        return cls(**d)
+
+
+def _per_vehicle(kind: str, mask: np.ndarray, values: np.ndarray, times: np.ndarray, limit: float,
+                 worst_is_min: bool = False) -> list[Violation]:
+    """One violation per vehicle column of `mask` (S, N) that has any True."""
+    out = []
+    for i in np.flatnonzero(mask.any(axis=0)):
+        rows = np.flatnonzero(mask[:, i])
+        vals = values[rows, i]
+        k = rows[np.argmin(vals) if worst_is_min else np.argmax(vals)]
+        out.append(Violation(kind, [int(i)], float(times[k]), float(values[k, i]), float(limit),
+                             float(times[rows[0]]), float(times[rows[-1]])))
+    return out
+
+
+def _separation(positions: np.ndarray, times: np.ndarray, min_sep: float):
+    """Closest pair distance per sample, and one violation per pair that came nearer than `min_sep`."""
+    closest = np.full(len(times), np.inf)
+    best = (np.inf, 0.0, [0, 0])
+    pairs: dict[tuple[int, int], list[float]] = {}  # (i, j) -> [worst d, t worst, t first, t last]
+    threshold = min_sep * (1 - REL_TOL) - 2 * RESOLUTION
+    prev, hits, hit_dist = -1, np.zeros((0, 2), int), np.zeros(0)
+    for k, frame in enumerate(positions):
+        if prev >= 0 and np.array_equal(frame, positions[prev]):
+            closest[k] = closest[prev]  # nothing moved: same distances as the last distinct sample
+        else:
+            tree = cKDTree(frame, balanced_tree=False, compact_nodes=False)
+            # The closest pair moves little between samples: bound the search near the last one,
+            # and search unbounded only if that finds nobody (exact either way).
+            bound = 1.5 * closest[prev] if prev >= 0 else np.inf
+            dist, idx = tree.query(frame, k=2, distance_upper_bound=bound)
+            if not np.isfinite(dist[:, 1]).any():
+                dist, idx = tree.query(frame, k=2)
+            prev = k
+            i = int(np.argmin(dist[:, 1]))
+            closest[k] = dist[i, 1]
+            if closest[k] < best[0]:
+                best = (float(closest[k]), float(times[k]), sorted([i, int(idx[i, 1])]))
+            hits = tree.query_pairs(threshold, output_type="ndarray") if closest[k] < threshold else hits[:0]
+            hit_dist = np.linalg.norm(frame[hits[:, 0]] - frame[hits[:, 1]], axis=1)
+        for (i, j), d in zip(hits.tolist(), hit_dist.tolist()):
+            rec = pairs.setdefault((i, j), [d, times[k], times[k], times[k]])
+            if d < rec[0]:
+                rec[0], rec[1] = d, times[k]
+            rec[3] = times[k]
+    violations = [Violation("separation", [i, j], float(t), float(d), min_sep, float(t0), float(t1))
+                  for (i, j), (d, t, t0, t1) in sorted(pairs.items(), key=lambda kv: kv[1][0])]
+    return closest, best, violations
+
+
+def check(positions: np.ndarray, velocities: np.ndarray, sample_hz: float, limits: Limits) -> SafetyReport:
+    """Check sampled trajectories (T, N, 3) (show frame, sample k at k / sample_hz) against `limits`."""
+    if sample_hz < 10:
+        raise ValueError(f"the safety check needs samples at 10 Hz or more, got {sample_hz} Hz")
+    n_t, n = positions.shape[:2]
+    dt = 1.0 / sample_hz
+    times = np.arange(n_t) * dt
+    mid = times[:-1] + dt / 2
+    violations: list[Violation] = []
+
+    closest, (d_min, d_t, d_pair), sep = _separation(positions, times, limits.min_separation)
+    violations += sep
+
+    step = np.diff(positions, axis=0) / dt  # (T-1, N, 3): mean velocity over each interval
+    speed_xy = np.linalg.norm(step[..., :2], axis=-1)
+    up, down = step[..., 2], -step[..., 2]
+    accel = np.linalg.norm(np.diff(velocities, axis=0), axis=-1) / dt
+    z = positions[..., 2]
+    slack = 2 * RESOLUTION / dt  # two rounded samples per difference, up to three components
+    for kind, values, limit, t, tol in (("speed_xy", speed_xy, limits.max_speed_xy, mid, slack),
+                                        ("speed_up", up, limits.max_speed_up, mid, slack),
+                                        ("speed_down", down, limits.max_speed_down, mid, slack),
+                                        ("acceleration", accel, limits.max_acceleration, mid, slack),
+                                        ("ceiling", z, limits.max_altitude, times, RESOLUTION)):
+        violations += _per_vehicle(kind, values > limit * (1 + REL_TOL) + tol, values, t, limit)
+    low = np.maximum(z[:-1], z[1:]) < limits.min_altitude
+    violations += _per_vehicle("floor", low & (speed_xy > SIDEWAYS_SPEED), np.minimum(z[:-1], z[1:]), mid,
+                               limits.min_altitude, worst_is_min=True)
+    if limits.geofence is not None:
+        fence = np.asarray(limits.geofence, float)
+        outside = ~points_in_polygon(positions[..., :2], fence)
+        out_by = np.zeros(outside.shape)
+        out_by[outside] = distance_to_polygon(positions[..., :2][outside], fence)
+        violations += _per_vehicle("geofence", outside, out_by, times, 0.0)
+
+    def peak(a: np.ndarray) -> float:
+        return float(a.max()) if a.size else 0.0
+
+    return SafetyReport(
+        sample_hz=sample_hz, duration=float(times[-1]) if n_t else 0.0, vehicles=n,
+        limits=limits.model_dump(mode="json"),
+        min_distance=d_min, min_distance_t=d_t, min_distance_pair=d_pair,
+        max_speed_xy=peak(speed_xy), max_speed_up=max(peak(up), 0.0), max_speed_down=max(peak(down), 0.0),
+        max_acceleration=peak(accel), max_altitude=peak(z), violations=violations, closest=closest)

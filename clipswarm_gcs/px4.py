@@ -1,0 +1,203 @@
+"""PX4's own conventions, in one place: both sides of the radio link import them.
+
+The ground station decodes heartbeats and picks ports with these; the fake
+autopilot (`clipswarm_gcs.sim`) behaves by them. Everything here is a fact
+about PX4 (SITL port layout, custom-mode encoding, parameter names and their
+defaults, telemetry rates of the onboard link), not a choice of this project,
+so a change of PX4 version is a change of this file only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum, IntEnum
+
+# --- SITL port and id layout (ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink) ---
+
+API_PORT_BASE = 14540
+"""Instance i (i < 10) sends its API/offboard link to UDP 14540 + i."""
+API_BIND_PORT_BASE = 14580
+"""Instance i binds UDP 14580 + i for that link."""
+SHARED_API_PORT = 14549
+"""Instances 10 and above all send their API link here (told apart by sysid)."""
+SEPARATE_PORT_INSTANCES = 10
+GCS_PORT = 14550
+"""Where every instance sends its ground-station link."""
+AUTOPILOT_COMPONENT_ID = 1
+"""MAV_COMP_ID_AUTOPILOT1: MAVSDK treats only this component as the autopilot."""
+FORCE_MAGIC = 21196
+"""param2 of COMPONENT_ARM_DISARM that forces it (disarm in air = kill)."""
+
+SITL_HOME_LAT_DEG = 47.397742
+SITL_HOME_LON_DEG = 8.545594
+SITL_HOME_ALT_M = 488.0
+"""PX4 SITL's default home (PX4_HOME_LAT/LON/ALT), metres above mean sea level."""
+
+
+def sitl_system_id(instance: int) -> int:
+    """MAV_SYS_ID of SITL instance `instance` (0-based)."""
+    return instance + 1
+
+
+def sitl_api_port(instance: int) -> int:
+    """The UDP port SITL instance `instance` sends its API link to."""
+    return API_PORT_BASE + instance if instance < SEPARATE_PORT_INSTANCES else SHARED_API_PORT
+
+
+def sitl_bind_port(instance: int) -> int:
+    """The UDP port SITL instance `instance` binds for its API link."""
+    return API_BIND_PORT_BASE + instance
+
+
+# --- custom mode (HEARTBEAT.custom_mode, DO_SET_MODE param2/param3) ---
+
+
+class MainMode(IntEnum):
+    """PX4_CUSTOM_MAIN_MODE_*."""
+
+    MANUAL = 1
+    ALTCTL = 2
+    POSCTL = 3
+    AUTO = 4
+    ACRO = 5
+    OFFBOARD = 6
+    STABILIZED = 7
+
+
+class AutoSubMode(IntEnum):
+    """PX4_CUSTOM_SUB_MODE_AUTO_* (sub modes of MainMode.AUTO)."""
+
+    READY = 1
+    TAKEOFF = 2
+    LOITER = 3
+    MISSION = 4
+    RTL = 5
+    LAND = 6
+
+
+def encode_custom_mode(main: int, sub: int = 0) -> int:
+    """HEARTBEAT.custom_mode: main mode in byte 2, sub mode in byte 3."""
+    return (main & 0xFF) << 16 | (sub & 0xFF) << 24
+
+
+def decode_custom_mode(custom_mode: int) -> tuple[int, int]:
+    """(main, sub) from HEARTBEAT.custom_mode."""
+    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+
+
+class FlightMode(Enum):
+    """The navigation states a PX4 multicopter reports, as (main, sub) custom modes."""
+
+    MANUAL = (MainMode.MANUAL, 0)
+    ALTCTL = (MainMode.ALTCTL, 0)
+    POSCTL = (MainMode.POSCTL, 0)
+    STABILIZED = (MainMode.STABILIZED, 0)
+    ACRO = (MainMode.ACRO, 0)
+    OFFBOARD = (MainMode.OFFBOARD, 0)
+    READY = (MainMode.AUTO, AutoSubMode.READY)
+    TAKEOFF = (MainMode.AUTO, AutoSubMode.TAKEOFF)
+    HOLD = (MainMode.AUTO, AutoSubMode.LOITER)
+    MISSION = (MainMode.AUTO, AutoSubMode.MISSION)
+    RETURN = (MainMode.AUTO, AutoSubMode.RTL)
+    LAND = (MainMode.AUTO, AutoSubMode.LAND)
+
+    @property
+    def custom_mode(self) -> int:
+        return encode_custom_mode(*self.value)
+
+    @classmethod
+    def from_custom_mode(cls, custom_mode: int) -> FlightMode | None:
+        """Decode a heartbeat's custom_mode; None for a mode PX4 multicopters don't report."""
+        main, sub = decode_custom_mode(custom_mode)
+        if main != MainMode.AUTO:
+            sub = 0
+        return _BY_MODE.get((main, sub))
+
+
+_BY_MODE = {(int(m.value[0]), int(m.value[1])): m for m in FlightMode}
+
+
+# --- parameters ---
+
+
+class OffboardLossAction(IntEnum):
+    """Values of COM_OBL_RC_ACT: what PX4 does when offboard setpoints stop."""
+
+    POSITION = 0
+    ALTITUDE = 1
+    MANUAL = 2
+    RETURN = 3
+    LAND = 4
+    HOLD = 5
+    TERMINATE = 6
+    DISARM = 7
+
+
+class LowBatteryAction(IntEnum):
+    """Values of COM_LOW_BAT_ACT."""
+
+    WARNING = 0
+    LAND = 2
+    RETURN_OR_LAND = 3
+    """Return at the critical level, land at the emergency level."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """One PX4 parameter: MAVLink carries REAL32 as float, INT32 bytewise in the float field."""
+
+    name: str
+    is_int: bool
+    default: float
+    unit: str
+    doc: str
+
+
+_PARAM_LIST = [
+    Param("MIS_TAKEOFF_ALT", False, 2.5, "m", "takeoff altitude above home"),
+    Param("COM_OF_LOSS_T", False, 1.0, "s", "offboard setpoints older than this are a loss"),
+    Param("COM_OBL_RC_ACT", True, OffboardLossAction.POSITION, "", "offboard loss action (OffboardLossAction)"),
+    Param("COM_FAIL_ACT_T", False, 5.0, "s", "hold this long before a land/return failsafe acts"),
+    Param("COM_DISARM_LAND", False, 2.0, "s", "auto-disarm this long after landing"),
+    Param("COM_DISARM_PRFLT", False, 10.0, "s", "auto-disarm if armed this long without taking off"),
+    Param("COM_LOW_BAT_ACT", True, LowBatteryAction.WARNING, "", "low battery action (LowBatteryAction)"),
+    Param("BAT_LOW_THR", False, 0.15, "", "battery fraction that warns"),
+    Param("BAT_CRIT_THR", False, 0.07, "", "battery fraction that is critical (no arming)"),
+    Param("BAT_EMERGEN_THR", False, 0.05, "", "battery fraction that is an emergency"),
+    Param("BAT1_N_CELLS", True, 4, "", "cells in series"),
+    Param("RTL_RETURN_ALT", False, 60.0, "m", "return altitude above home"),
+    Param("MPC_XY_VEL_MAX", False, 12.0, "m/s", "horizontal speed limit"),
+    Param("MPC_XY_CRUISE", False, 5.0, "m/s", "horizontal speed in auto modes"),
+    Param("MPC_Z_VEL_MAX_UP", False, 3.0, "m/s", "climb rate limit"),
+    Param("MPC_Z_VEL_MAX_DN", False, 1.5, "m/s", "descent rate limit"),
+    Param("MPC_ACC_HOR_MAX", False, 5.0, "m/s^2", "horizontal acceleration limit"),
+    Param("MPC_ACC_UP_MAX", False, 4.0, "m/s^2", "upward acceleration limit"),
+    Param("MPC_ACC_DOWN_MAX", False, 3.0, "m/s^2", "downward acceleration limit"),
+    Param("MPC_TKO_SPEED", False, 1.5, "m/s", "climb rate in takeoff"),
+    Param("MPC_LAND_SPEED", False, 0.7, "m/s", "descent rate near the ground when landing"),
+    Param("MPC_LAND_ALT2", False, 5.0, "m", "below this height landing slows to MPC_LAND_SPEED"),
+    Param("MPC_XY_P", False, 0.95, "1/s", "horizontal position gain"),
+    Param("MPC_Z_P", False, 1.0, "1/s", "vertical position gain"),
+    Param("MPC_YAWRAUTO_MAX", False, 45.0, "deg/s", "yaw rate limit"),
+]
+PARAMS: dict[str, Param] = {p.name: p for p in sorted(_PARAM_LIST, key=lambda p: p.name)}
+"""The parameters PX4 exposes that matter to a swarm GCS, sorted by name (PX4's index order)."""
+
+# --- telemetry of the onboard (API) link: mavlink_main.cpp, MAVLINK_MODE_ONBOARD ---
+
+ONBOARD_STREAM_RATES_HZ: dict[str, float] = {
+    "HEARTBEAT": 1.0,
+    "SYS_STATUS": 5.0,
+    "EXTENDED_SYS_STATE": 5.0,
+    "HOME_POSITION": 0.5,
+    "GLOBAL_POSITION_INT": 50.0,
+    "LOCAL_POSITION_NED": 30.0,
+    "ATTITUDE_QUATERNION": 50.0,
+    "BATTERY_STATUS": 0.5,
+}
+
+OFFBOARD_MIN_RATE_HZ = 2.0
+"""Offboard mode is entered (in flight) or armed into only while setpoints come faster than this."""
+
+FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 0xFF
+"""AUTOPILOT_VERSION.flight_sw_version of PX4 v1.15.0 (release)."""

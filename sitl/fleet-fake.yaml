@@ -1,0 +1,43 @@
+# Fleet/show file for the fake PX4 fleet (clipswarm_gcs.sim): 8 vehicles, the demo default.
+# `clipswarm-gcs plan` without --fleet uses exactly this (FleetConfig.demo(); a test keeps them equal).
+#
+# Frames: the show frame is ENU metres at show.origin (x east, y north, z up). A home is where the
+# vehicle boots and lands: the origin of its PX4 local NED frame (x north, y east, z down).
+version: 1
+
+# Simulated fleet: PX4 SITL layout, instance i -> sysid i+1, API link on UDP 14540+i.
+# `faults` maps a sysid (or name) to fault settings of the fake autopilot.
+sitl: {kind: fake, count: 8, port_base: 14540, single_port: false, seed: 0, spacing: 5.0, faults: {}}
+
+vehicles:   # leave out to have sitl.count vehicles generated on a sitl.spacing grid
+  - {name: drone-1, url: "udpin://127.0.0.1:14540", sysid: 1, home: {east: -5, north: -5}}
+  - {name: drone-2, url: "udpin://127.0.0.1:14541", sysid: 2, home: {east: 0, north: -5}}
+  - {name: drone-3, url: "udpin://127.0.0.1:14542", sysid: 3, home: {east: 5, north: -5}}
+  - {name: drone-4, url: "udpin://127.0.0.1:14543", sysid: 4, home: {east: -5, north: 0}}
+  - {name: drone-5, url: "udpin://127.0.0.1:14544", sysid: 5, home: {east: 0, north: 0}}
+  - {name: drone-6, url: "udpin://127.0.0.1:14545", sysid: 6, home: {east: 5, north: 0}}
+  - {name: drone-7, url: "udpin://127.0.0.1:14546", sysid: 7, home: {east: -5, north: 5}}
+  - {name: drone-8, url: "udpin://127.0.0.1:14547", sysid: 8, home: {east: 0, north: 5}}
+
+show:
+  origin: {lat: 47.397742, lon: 8.545594, alt: 488.0}   # PX4 SITL's default home
+  heading: 0.0          # degrees clockwise from north; a vertical shape faces viewers looking this way
+  plane: vertical       # or horizontal (lying flat at `altitude`, canvas-up along the heading)
+  center: [0.0, 0.0]    # east, north of the shape's centre (m)
+  altitude: 25.0        # altitude of the shape's centre (m)
+  size: 30.0            # span of the shape's larger side (m)
+  layer_spacing: 4.0    # between layers that keep crossing vehicles apart (>= min_separation)
+  hold: 10.0            # seconds in each formation
+  sample_hz: 10.0       # stored trajectory rate (>= 10)
+  csv_fps: 4.0          # Skybrush CSV export rate
+
+limits:                 # Skybrush Studio's safety-check defaults
+  min_separation: 3.0   # m, centre to centre
+  max_speed_xy: 10.0    # m/s
+  max_speed_up: 2.0     # m/s
+  max_speed_down: 2.0   # m/s
+  max_acceleration: 4.0 # m/s^2
+  max_jerk: 5.0         # m/s^3 (planning only)
+  min_altitude: 2.5     # m: below it, vertical motion only
+  max_altitude: 150.0   # m
+  geofence: null        # or [[east, north], ...] polygon (m)

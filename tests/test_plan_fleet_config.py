@@ -1,0 +1,82 @@
+"""The fleet/show file: sample files load, defaults hold, mistakes name the file and the field."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from clipswarm_gcs.errors import UserError
+from clipswarm_gcs.fleet.config import FleetConfig, grid_vehicles, load_fleet
+
+SITL = Path(__file__).resolve().parents[1] / "sitl"
+
+
+def test_fake_fleet_file_is_the_builtin_demo_fleet():
+    config = load_fleet(SITL / "fleet-fake.yaml")
+    assert config == FleetConfig.demo()
+    assert config.sitl.kind == "fake" and config.sitl.count == len(config.vehicles) == 8
+    assert [v.url for v in config.vehicles] == [f"udpin://127.0.0.1:{14540 + i}" for i in range(8)]
+    assert config.sysids == list(range(1, 9))
+    assert config.limits.min_separation == 3.0 and config.limits.max_altitude == 150.0
+
+
+def test_px4_fleet_file_has_instances_and_geodetic_homes():
+    config = load_fleet(SITL / "fleet-px4.yaml")
+    assert config.sitl is None and config.sysids == [1, 2, 3, 4, 5]
+    geo = config.homes_geodetic()
+    assert geo[2].tolist() == pytest.approx([47.397742, 8.545594, 488.0])  # instance 2 at the show origin
+    back = FleetConfig.from_dict({"show": {"origin": {"lat": 47.397742, "lon": 8.545594, "alt": 488.0}},
+                                  "vehicles": [{"url": v.url, "sysid": v.sysid,
+                                                "home": {"lat": float(g[0]), "lon": float(g[1]), "alt": float(g[2])}}
+                                               for v, g in zip(config.vehicles, geo)]})
+    np.testing.assert_allclose(back.homes(), config.homes(), atol=1e-6)
+
+
+def test_sitl_count_generates_a_ground_grid():
+    config = FleetConfig.from_dict({"sitl": {"kind": "fake", "count": 12}})
+    homes = config.homes()
+    assert len(homes) == 12 and np.allclose(homes[:, 2], 0.0)
+    d = np.linalg.norm(homes[:, None] - homes[None], axis=-1) + np.eye(12) * 1e9
+    assert d.min() == pytest.approx(5.0)
+    ports = [int(v.url.rsplit(":", 1)[1]) for v in config.vehicles]
+    assert ports[:10] == list(range(14540, 14550)) and ports[10:] == [14549, 14549]  # PX4: >= 10 share 14549
+    single = grid_vehicles(4, single_port=True, port_base=15000)
+    assert {v.url for v in single} == {"udpin://127.0.0.1:15000"} and [v.sysid for v in single] == [1, 2, 3, 4]
+    big = grid_vehicles(300)
+    assert len({(v.url, v.sysid) for v in big}) == 300 and max(v.sysid for v in big) == 255
+
+
+@pytest.mark.parametrize("data, message", [
+    ({}, "no vehicles"),
+    ({"sitl": {"kind": "fake", "count": 2}, "limits": {"min_separation": 0}},
+     "limits.min_separation: Input should be greater than 0"),
+    ({"sitl": {"kind": "fake", "count": 2}, "limits": {"max_jerk": -2}}, "limits.max_jerk"),
+    ({"sitl": {"kind": "fake", "count": 2}, "limits": {"min_altitude": 50, "max_altitude": 40}},
+     "min_altitude 50.0 must be below"),
+    ({"sitl": {"kind": "fake", "count": 2}, "show": {"plane": "diagonal"}}, "show.plane"),
+    ({"sitl": {"kind": "fake", "count": 2}, "show": {"layer_spacing": 2}}, "layer_spacing"),
+    ({"sitl": {"kind": "fake", "count": 2}, "shows": {}}, "shows: unknown field"),
+    ({"sitl": {"kind": "real", "count": 2}}, "sitl.kind"),
+    ({"vehicles": [{"url": "http://x", "sysid": 1, "home": {"east": 0, "north": 0}}]}, "not a MAVSDK connection URL"),
+    ({"vehicles": [{"url": "udpin://127.0.0.1:1", "sysid": 1, "home": {"east": 0}}]}, "vehicles.0.home"),
+    ({"vehicles": [{"url": "udpin://127.0.0.1:1", "sysid": 1, "home": {"lat": 47.0, "lon": 8.0}}]}, "need show.origin"),
+    ({"vehicles": [{"url": "udpin://127.0.0.1:1", "sysid": 1, "home": {"east": 0, "north": 0}},
+                   {"url": "udpin://127.0.0.1:1", "sysid": 1, "home": {"east": 9, "north": 0}}]}, "same url and sysid"),
+    ({"vehicles": [{"url": "udpin://127.0.0.1:1", "sysid": 1, "home": {"east": 0, "north": 0}},
+                   {"url": "udpin://127.0.0.1:2", "sysid": 2, "home": {"east": 2, "north": 0}}]}, "2.00 m apart"),
+])
+def test_mistakes_name_the_file_and_field(tmp_path, data, message):
+    path = tmp_path / "fleet.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(UserError) as err:
+        load_fleet(path)
+    assert message in str(err.value) and str(path) in str(err.value)
+
+
+def test_faults_are_per_vehicle_and_checked_by_the_fake_autopilot_model():
+    faults = {2: {"link_lost_at": 12.5}, "drone-3": {"refuse_arming": True}}
+    config = FleetConfig.from_dict({"sitl": {"kind": "fake", "count": 3, "faults": faults}})
+    assert config.sitl.faults[2].link_lost_at == 12.5 and config.sitl.faults["drone-3"].refuse_arming
+    with pytest.raises(UserError, match="sitl.faults.2.link_lost_after: unknown field"):
+        FleetConfig.from_dict({"sitl": {"kind": "fake", "count": 3, "faults": {2: {"link_lost_after": 1}}}})
