@@ -8,6 +8,8 @@ stderr and exit code 2.
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+from typing import Optional
 
 import click
 import typer
@@ -21,6 +23,268 @@ cli = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+
+
+@cli.command("formation")
+def formation(
+    prompt: str = typer.Argument(..., help="What the swarm should draw, e.g. \"a diamond\"."),
+    robots: Optional[int] = typer.Option(None, help="m, robots in the formation (Table 1: 70)."),
+    iterations: Optional[int] = typer.Option(None, help="Iterations of the search (paper: 50)."),
+    seed: int = typer.Option(0, help="Seed of the search's random generator: same seed, same result."),
+    out: Path = typer.Option(Path("runs/formation"), help="Folder for formation.json and the figures."),
+    clip: Optional[str] = typer.Option(
+        None, help="Scorer: NAME:TAG (open_clip pretrained, needs the model hub or its cache), "
+                   "NAME:/path/to/weights.safetensors|.pt|.bin, or 'iou' (test scorer: IoU with the shape "
+                   "the prompt names). Default: the bundled offline model."),
+    precision: str = typer.Option("auto", help="fp32, bf16 (autocast: ~4x faster where the CPU has AMX, "
+                                              "slower where it must emulate it) or auto (bf16 where native)."),
+    device: Optional[str] = typer.Option(None, help="cpu or cuda (default: cuda when present)."),
+    contour: Optional[str] = typer.Option(None, help="hull (the paper, default) or alpha (concave shapes)."),
+    batch_size: Optional[int] = typer.Option(None, help="Drawings per scorer call (64)."),
+    population: Optional[int] = typer.Option(None, help="n, formations per iteration (Table 1: 1600)."),
+    best: Optional[int] = typer.Option(None, help="b, best formations kept (Table 1: 40)."),
+    sampled: Optional[int] = typer.Option(None, help="k, formations drawn in proportion to score (250)."),
+    interior: Optional[int] = typer.Option(None, help="h, interior-move variants per best one (5)."),
+    random: Optional[int] = typer.Option(None, help="r, new random formations per iteration (230)."),
+    lim: Optional[float] = typer.Option(None, help="Largest move per coordinate, in canvas units of 100 (2)."),
+    warm_start: bool = typer.Option(True, help="Start from the predefined formations as well."),
+) -> None:
+    """Search for the formation whose drawing best matches PROMPT (CLIPSwarm, Algorithm 1)."""
+    from rich.console import Console
+
+    from clipswarm_gcs.formation.figures import snapshot_iterations, write_figures
+    from clipswarm_gcs.formation.live import search_live
+    from clipswarm_gcs.formation.scorers import make_scorer
+    from clipswarm_gcs.formation.search import SearchParams, check_prompt
+
+    given = dict(robots=robots, iterations=iterations, best=best, sampled=sampled,
+                 interior=interior, random=random, lim=lim, contour=contour, batch_size=batch_size)
+    params = SearchParams.scaled(population, **given, warm_start=warm_start)
+    check_prompt(prompt)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out} is a file; pass a folder")
+    console = Console(stderr=True)
+    with console.status(f"loading scorer {clip or 'bundled'} ..."):
+        scorer = make_scorer(clip, precision, device)
+    keep, snapshots = snapshot_iterations(params.iterations), {}
+
+    def snapshot(step) -> None:
+        if step.iteration in keep:
+            snapshots[step.iteration] = step.best_positions
+
+    result = search_live(prompt, scorer, params, seed, console, on_iteration=snapshot)
+    result.params.update(precision=getattr(scorer, "precision", precision),
+                         device=str(getattr(scorer, "device", "cpu")))
+    path = result.save(out / "formation.json")
+    figures = write_figures(out, result, snapshots)
+    print(f"{result.score:.4f} for {prompt!r} ({result.scorer}, seed {seed}): {path}, "
+          f"{', '.join(f.name for f in figures)}")
+
+
+sitl = typer.Typer(help="Simulated PX4 vehicles to fly the ground station against.", no_args_is_help=True)
+cli.add_typer(sitl, name="sitl")
+
+
+@sitl.command("fake")
+def sitl_fake(
+    count: int = typer.Option(3, "--count", "-n", help="Vehicles to start; vehicle i has sysid i+1."),
+    port_base: int = typer.Option(14540, help="Vehicle i sends to PORT_BASE+i (MAVSDK: udpin://127.0.0.1:PORT)."),
+    single_port: bool = typer.Option(False, help="All vehicles send to PORT_BASE, told apart by sysid "
+                                                 "(as PX4 past 10 instances)."),
+    bind_base: int = typer.Option(14580, help="Vehicle i binds BIND_BASE+i (shared with --single-port); "
+                                              "0 picks free ports."),
+    spacing: float = typer.Option(3.0, help="Metres between vehicles on the grid of home positions."),
+    fault: Optional[list[str]] = typer.Option(
+        None, help="SYSID:key=value,... or all:key=value,... (repeatable), e.g. 2:refuse_arming=true, "
+                   "all:packet_loss_pct=5, 3:link_lost_at=20,link_back_at=30. Keys: link_lost_at, link_back_at, "
+                   "packet_loss_pct, refuse_arming, refuse_offboard, ack_delay_s, gps_lost_at, gps_back_at, "
+                   "battery_pct (times in s after start)."),
+    param: Optional[list[str]] = typer.Option(
+        None, help="NAME=VALUE PX4 parameter for every vehicle at boot (repeatable), e.g. MIS_TAKEOFF_ALT=5."),
+    seed: int = typer.Option(0, help="Seed of the simulated packet loss: same seed, same losses."),
+) -> None:
+    """Start COUNT fake PX4 autopilots on 127.0.0.1 and print where each talks; Ctrl-C stops them."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from clipswarm_gcs.sim.faults import fault_assignments
+    from clipswarm_gcs.sim.fleet import FakeFleet, serve, sitl_specs
+    from clipswarm_gcs.sim.params import param_assignments
+
+    try:
+        faults = fault_assignments(fault or [], list(range(1, count + 1)))
+        specs = sitl_specs(count, port_base=port_base, bind_base=bind_base, single_port=single_port,
+                           spacing_m=spacing, faults=faults, params=param_assignments(param or []))
+        fleet = FakeFleet(specs, seed=seed)
+    except ValueError as err:
+        raise UserError(str(err)) from None
+
+    def show(fleet: FakeFleet) -> None:
+        table = Table(title=f"{count} fake PX4 vehicle(s) at {fleet.origin.alt_m:.0f} m AMSL; Ctrl-C stops them")
+        for column in ("sysid", "listens on", "sends to (MAVSDK URL)", "home lat, lon"):
+            table.add_column(column, no_wrap=True)
+        for e in fleet.endpoints:
+            table.add_row(str(e.sysid), f"{e.bind[0]}:{e.bind[1]}", f"udpin://{e.gcs[0]}:{e.gcs[1]}",
+                          f"{e.home.lat_deg:.7f}, {e.home.lon_deg:.7f}")
+        console = Console()
+        console.print(table)
+        for sysid, f in sorted(faults.items()):
+            console.print(f"sysid {sysid} faults: " + " ".join(f"{k}={v}" for k, v in
+                                                                f.model_dump(exclude_defaults=True).items()))
+
+    try:
+        serve(fleet, show)
+    except OSError as err:
+        raise UserError(f"{err}; is a PX4 SITL or another fake running? pick --port-base/--bind-base") from None
+    print(f"stopped {count} vehicle(s)")
+
+
+@cli.command("plan")
+def plan(
+    prompts: Optional[list[str]] = typer.Argument(
+        None, help="What the swarm should draw, one formation per prompt, flown in order (searched first)."),
+    formation: Optional[list[Path]] = typer.Option(
+        None, "--formation", help="formation.json from `clipswarm-gcs formation` (repeat for a sequence); "
+                                  "skips the search."),
+    fleet: Optional[Path] = typer.Option(
+        None, help="Fleet/show YAML: vehicles, show geometry, limits. "
+                   "Default: 8 fake vehicles (sitl/fleet-fake.yaml)."),
+    out: Path = typer.Option(Path("plans/show"), help="Folder for plan.json, skybrush.zip and plan.png."),
+    assignment: str = typer.Option(
+        "sum", help="sum: least total squared distance (straight synchronised moves then keep apart, CAPT); "
+                    "bottleneck: shortest longest flight first, then least total."),
+    repair: bool = typer.Option(
+        True, help="Put vehicles whose straight moves would pass too close on separate layers; "
+                   "--no-repair refuses such plans instead."),
+    clip: Optional[str] = typer.Option(None, help="Scorer for the search (see `formation --help`)."),
+    iterations: Optional[int] = typer.Option(None, help="Iterations of the search (paper: 50)."),
+    seed: int = typer.Option(0, help="Seed of the search."),
+) -> None:
+    """Turn formations into a checked flight plan for the fleet (dry run: nothing flies)."""
+    from rich.console import Console
+
+    from clipswarm_gcs.fleet.config import FleetConfig, load_fleet
+    from clipswarm_gcs.formation.types import Formation
+    from clipswarm_gcs.planning.export import safety_table, violations_text, write_outputs
+    from clipswarm_gcs.planning.planner import PlanOptions, plan_show
+
+    if bool(prompts) == bool(formation):
+        raise UserError("give either prompts or --formation files (not both)")
+    options = PlanOptions(assignment=assignment, repair=repair)
+    config = load_fleet(fleet) if fleet else FleetConfig.demo()
+    if formation:
+        shapes = [Formation.load(p) for p in formation]
+    else:
+        from clipswarm_gcs.formation.live import search_live
+        from clipswarm_gcs.formation.scorers import make_scorer
+        from clipswarm_gcs.formation.search import SearchParams, check_prompt
+        from clipswarm_gcs.planning.geometry import required_spacing
+
+        for prompt in prompts:
+            check_prompt(prompt)
+        params = SearchParams.scaled(robots=len(config.vehicles), iterations=iterations,
+                                     spacing=required_spacing(config.show, config.limits))
+        scorer = make_scorer(clip)
+        shapes = [search_live(p, scorer, params, seed, Console(stderr=True)) for p in prompts]
+        for k, shape in enumerate(shapes):
+            shape.save(out / f"formation-{k + 1}.json")
+    result = plan_show(config, shapes, options)
+    console = Console()
+    console.print(safety_table(result.safety, result.names))
+    if not result.safety.ok:
+        console.print(violations_text(result.safety, result.names))
+    paths = write_outputs(result, out)
+    console.print(f"{int(result.active.sum())} vehicles, {result.duration:.1f} s, "
+                  f"{' > '.join(p.name for p in result.phases)}: {', '.join(str(p) for p in paths.values())}")
+
+
+_POLICY_HELP = ("What the fleet does on Ctrl-C, a lost link, a vehicle off its track or a refused command: "
+                "default (the faulty vehicle lands, the others hold, then land), hold-all, land-all, return-all.")
+
+
+def _flight_options(policy: str, rate: float, max_deviation: float, link_timeout: float, connect_timeout: float,
+                    preflight_timeout: float, min_battery: float):
+    from clipswarm_gcs.fleet.manager import FlightOptions
+    from clipswarm_gcs.fleet.policy import Policy
+
+    try:
+        chosen = Policy(policy)
+    except ValueError:
+        raise UserError(f"unknown --policy {policy!r}; use one of: {', '.join(p.value for p in Policy)}") from None
+    if not 2.0 < rate <= 100.0:
+        raise UserError(f"--rate {rate:g} Hz must be above PX4's 2 Hz offboard minimum and at most 100 Hz")
+    return FlightOptions(rate_hz=rate, policy=chosen, max_deviation_m=max_deviation, link_timeout_s=link_timeout,
+                         connect_timeout_s=connect_timeout, preflight_timeout_s=preflight_timeout,
+                         min_battery_pct=min_battery)
+
+
+@cli.command("fly")
+def fly(
+    prompt: str = typer.Argument(..., help="What the swarm should draw, e.g. \"a diamond\"."),
+    fleet: Optional[Path] = typer.Option(
+        None, help="Fleet/show YAML (vehicles with url + sysid, or a `sitl: fake` section; show; limits). "
+                   "Default: 8 fake vehicles started for the run (sitl/fleet-fake.yaml)."),
+    formation: Optional[Path] = typer.Option(None, help="formation.json to fly; skips the search."),
+    clip: Optional[str] = typer.Option(None, help="Scorer for the search (see `formation --help`) [bundled]."),
+    precision: str = typer.Option("bf16", help="Scorer precision: fp32 or bf16."),
+    robots: Optional[int] = typer.Option(None, help="Robots in the formation [every vehicle of the fleet]."),
+    iterations: Optional[int] = typer.Option(None, help="Iterations of the search [50]."),
+    population: Optional[int] = typer.Option(None, help="Formations per iteration [1600]."),
+    seed: int = typer.Option(0, help="Seed of the search."),
+    missions: Path = typer.Option(Path("missions"), help="Folder for the mission record (one sub-folder per run)."),
+    policy: str = typer.Option("default", help=_POLICY_HELP),
+    rate: float = typer.Option(20.0, help="Setpoints per second to every vehicle (PX4 needs > 2)."),
+    max_deviation: float = typer.Option(3.0, help="Metres off its setpoint that make a vehicle faulty."),
+    link_timeout: float = typer.Option(1.5, help="Seconds without telemetry that make a link lost."),
+    connect_timeout: float = typer.Option(15.0, help="Seconds to wait for every vehicle of the fleet file."),
+    preflight_timeout: float = typer.Option(15.0, help="Seconds to wait for every vehicle to pass preflight."),
+    min_battery: float = typer.Option(30.0, help="Preflight: lowest battery charge (percent) to take off with."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Search, plan and export only; connect to nothing."),
+    live: bool = typer.Option(True, help="Live table of the vehicles (only on a terminal)."),
+) -> None:
+    """Search a formation for PROMPT, plan it from the vehicles' positions and fly it; record everything."""
+    from rich.console import Console
+
+    from clipswarm_gcs.mission.fly import fly_prompt
+
+    options = _flight_options(policy, rate, max_deviation, link_timeout, connect_timeout, preflight_timeout,
+                              min_battery)
+    overrides = {k: v for k, v in dict(robots=robots, iterations=iterations, population=population).items()
+                 if v is not None}
+    result = fly_prompt(prompt, fleet, formation_path=formation, clip=clip, precision=precision,
+                        search_overrides=overrides, seed=seed, missions=missions, options=options,
+                        dry_run=dry_run, live=live, console=Console(stderr=True))
+    raise typer.Exit(result.exit_code)
+
+
+@cli.command("replay")
+def replay(
+    record: Path = typer.Argument(..., help="A mission folder (missions/<run>) or its record.jsonl."),
+    out: Optional[Path] = typer.Option(None, help="Folder for the plots [<mission folder>/replay]."),
+    plots: bool = typer.Option(True, help="Draw planned vs flown tracks and the tracking error (PNG)."),
+    animate: Optional[Path] = typer.Option(None, help="Also render the formation over time: a .gif or .mp4."),
+    fps: float = typer.Option(10.0, help="Frames per second of the animation."),
+    fly_again: bool = typer.Option(False, "--fly", help="Fly the record's setpoints again on --fleet."),
+    fleet: Optional[Path] = typer.Option(None, help="With --fly: the fleet to fly on [built-in fake fleet]."),
+    missions: Path = typer.Option(Path("missions"), help="With --fly: folder for the new mission record."),
+    policy: str = typer.Option("default", help=_POLICY_HELP),
+    rate: float = typer.Option(20.0, help="With --fly: setpoints per second to every vehicle."),
+    max_deviation: float = typer.Option(3.0, help="With --fly: metres off its setpoint that make a vehicle faulty."),
+    live: bool = typer.Option(True, help="With --fly: live table of the vehicles."),
+) -> None:
+    """Show what was planned against what was flown (tracking errors, plots, animation), or fly it again."""
+    from rich.console import Console
+
+    from clipswarm_gcs.mission.replay import replay_report
+
+    console = Console(stderr=True)
+    if fly_again:
+        from clipswarm_gcs.mission.fly import refly_record
+
+        options = _flight_options(policy, rate, max_deviation, 1.5, 15.0, 15.0, 30.0)
+        result = refly_record(record, fleet, missions=missions, options=options, live=live, console=console)
+        raise typer.Exit(result.exit_code)
+    replay_report(record, out=out, plots=plots, animation=animate, fps=fps, console=console)
 
 
 def app() -> None:

@@ -119,6 +119,12 @@ class Drawer:
         px[..., 1] = self.size - 1 - px[..., 1]
         return px
 
+    def to_canvas(self, px: np.ndarray) -> np.ndarray:
+        """Pixel (col, row) floats -> canvas units; the inverse of `to_pixels`."""
+        pos = np.array(px, dtype=float)
+        pos[..., 1] = self.size - 1 - pos[..., 1]
+        return (pos - self._margin) / self._scale
+
     def draw(self, formations: np.ndarray) -> Drawings:
         """Draw (n, m, 2) formations; the returned images stay valid until the next call."""
         n, m, _ = formations.shape

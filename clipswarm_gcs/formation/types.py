@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from clipswarm_gcs.documents import load_document
 from clipswarm_gcs.errors import UserError
 
 CANVAS = 100.0
@@ -67,14 +68,4 @@ class Formation:
 
     @classmethod
     def load(cls, path: str | Path) -> "Formation":
-        path = Path(path)
-        try:
-            d = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise UserError(f"formation file {path} does not exist; run `clipswarm-gcs formation` first") from None
-        except json.JSONDecodeError as err:
-            raise UserError(f"formation file {path} is not valid JSON ({err.msg}, line {err.lineno})") from None
-        try:
-            return cls.from_dict(d)
-        except TypeError as err:
-            raise UserError(f"formation file {path} has unexpected fields: {err}") from None
+        return load_document(path, "formation file", "run `clipswarm-gcs formation` first", cls.from_dict)

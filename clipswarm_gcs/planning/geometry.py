@@ -61,6 +61,12 @@ def points_in_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
     return inside
 
 
+def required_spacing(show: ShowGeometry, limits: Limits) -> float:
+    """The closest two formation points may be, as a fraction of the formation's span, for
+    `place_formation` to accept it: the search's `SearchParams.spacing` (with 2 % to spare)."""
+    return min(0.99, 1.02 * limits.min_separation / show.size)
+
+
 def place_formation(formation: Formation, show: ShowGeometry, limits: Limits) -> PlacedFormation:
     """Scale and place `formation` in the show frame; refuse it if it breaks the limits."""
     canvas = formation.positions

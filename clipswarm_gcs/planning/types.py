@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from clipswarm_gcs import __version__
+from clipswarm_gcs.documents import load_document
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.planning.frames import enu_to_ned, enu_to_ned_vector
 from clipswarm_gcs.planning.safety import SafetyReport
@@ -180,14 +181,4 @@ class Plan:
 
     @classmethod
     def load(cls, path: str | Path) -> "Plan":
-        path = Path(path)
-        try:
-            d = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise UserError(f"plan file {path} does not exist; run `clipswarm-gcs plan` first") from None
-        except json.JSONDecodeError as err:
-            raise UserError(f"plan file {path} is not valid JSON ({err.msg}, line {err.lineno})") from None
-        try:
-            return cls.from_dict(d)
-        except (KeyError, TypeError, ValueError) as err:
-            raise UserError(f"plan file {path} is incomplete or malformed: {err!r}") from None
+        return load_document(path, "plan file", "run `clipswarm-gcs plan` first", cls.from_dict)

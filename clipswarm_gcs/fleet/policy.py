@@ -1,0 +1,108 @@
+"""What the fleet does when something goes wrong: a pure decision, carried out by the manager.
+
+A fault (Ctrl-C, a lost link, a vehicle off its trajectory, a refused command, a
+failed preflight) goes in; per-vehicle actions come out, in two steps: `now`, and
+`then` once the faulty vehicles are down (or out of reach) or the hold time is up.
+Keeping the decision apart from MAVSDK makes every policy testable without flying.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+
+class Policy(str, Enum):
+    """The fleet policy named on the command line (`--policy`)."""
+
+    DEFAULT = "default"  # the faulty vehicle lands, the others hold, then land
+    HOLD_ALL = "hold-all"  # everyone holds for the hold time, then lands
+    LAND_ALL = "land-all"  # everyone lands where it is
+    RETURN_ALL = "return-all"  # everyone returns to its launch point and lands
+
+
+class Fault(str, Enum):
+    INTERRUPT = "interrupt"  # Ctrl-C / SIGTERM
+    LINK_LOST = "link_lost"  # no heartbeat / telemetry for the link timeout
+    OFF_TRACK = "off_track"  # farther than the allowed distance from its setpoint
+    PREFLIGHT = "preflight_failed"
+    ARM_REFUSED = "arm_refused"
+    TAKEOFF_FAILED = "takeoff_failed"
+    OFFBOARD_REFUSED = "offboard_refused"
+    COMMAND_FAILED = "command_failed"  # any other command a vehicle refused or did not ack
+
+
+class Action(str, Enum):
+    HOLD = "hold"  # stay where it is (the manager keeps it on its current setpoint)
+    LAND = "land"
+    RETURN = "return"  # PX4 return mode: back to its launch point, land
+    DISARM = "disarm"  # on the ground, armed: stop the motors
+    NONE = "none"  # nothing to do, or nothing can be sent (its link is gone)
+
+
+@dataclass(frozen=True)
+class FaultEvent:
+    fault: Fault
+    sysid: int | None  # None: the whole fleet (Ctrl-C, a fleet-wide preflight failure)
+    detail: str = ""
+
+    def describe(self) -> str:
+        who = f"vehicle {self.sysid}" if self.sysid is not None else "fleet"
+        return f"{self.fault.value} ({who})" + (f": {self.detail}" if self.detail else "")
+
+
+@dataclass
+class Response:
+    """Per-vehicle actions: `now` at once, `then` after the faulty ones are down or the hold is over."""
+
+    now: dict[int, Action]
+    then: dict[int, Action] = field(default_factory=dict)
+    reason: str = ""
+
+    def summary(self) -> str:
+        def fmt(actions: dict[int, Action]) -> str:
+            groups: dict[Action, list[int]] = {}
+            for sysid, act in sorted(actions.items()):
+                groups.setdefault(act, []).append(sysid)
+            return ", ".join(f"{act.value} {ids}" for act, ids in groups.items()) or "nothing"
+
+        text = f"now: {fmt(self.now)}"
+        if self.then:
+            text += f"; then: {fmt(self.then)}"
+        return text
+
+
+def respond(
+    policy: Policy,
+    event: FaultEvent,
+    *,
+    vehicles: set[int],
+    airborne: set[int],
+    armed: set[int],
+    reachable: set[int],
+) -> Response:
+    """Decide what every vehicle of the fleet does after `event`.
+
+    Vehicles on the ground never take off because of a fault: armed ones are
+    disarmed, the rest left alone. Vehicles out of reach get NONE (PX4's own
+    failsafe decides for them). Airborne vehicles follow the policy.
+    """
+    faulty = {event.sysid} if event.sysid is not None else set()
+    now: dict[int, Action] = {}
+    then: dict[int, Action] = {}
+    for sysid in sorted(vehicles):
+        if sysid not in reachable:
+            now[sysid] = Action.NONE
+        elif sysid not in airborne:
+            now[sysid] = Action.DISARM if sysid in armed else Action.NONE
+        elif policy is Policy.LAND_ALL:
+            now[sysid] = Action.LAND
+        elif policy is Policy.RETURN_ALL:
+            now[sysid] = Action.RETURN
+        elif policy is Policy.HOLD_ALL:
+            now[sysid], then[sysid] = Action.HOLD, Action.LAND
+        elif sysid in faulty:
+            now[sysid] = Action.LAND
+        else:
+            now[sysid], then[sysid] = Action.HOLD, Action.LAND
+    return Response(now=now, then=then, reason=event.describe())

@@ -1,0 +1,217 @@
+"""The one setpoint stream: every flying vehicle's setpoint, from the plan, once per tick.
+
+`PlanPath` is a `Plan` as the stream flies it (its active vehicles, in their own NED
+frames, between the first and the last hover); `PlanClock` maps mission time to plan
+time (running, frozen, or running back when the fleet goes home along the plan);
+`SetpointStream` is the single asyncio task that sends them all on absolute deadlines
+and measures its own jitter.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import Callable, Sequence
+from typing import Protocol
+
+import numpy as np
+
+from clipswarm_gcs.fleet.vehicle import Vehicle
+from clipswarm_gcs.mission.record import MissionWriter
+from clipswarm_gcs.planning.types import Plan
+
+
+class FlightPath(Protocol):
+    """What the manager needs of a plan: every vehicle's local-NED state at a plan time."""
+
+    sysids: list[int]
+    start: float  # plan time at which the vehicles hover after take-off
+    end: float  # plan time at which they hover over their homes, ready to land
+    takeoff_altitudes: np.ndarray  # (N,) metres above home of each vehicle's first hover point
+    origins: dict[int, np.ndarray]  # every vehicle's NED origin (its home) in the show frame
+
+    def ned_state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 3) positions and (N, 3) velocities in each vehicle's own NED, rows as `sysids`."""
+        ...
+
+    def phase_at(self, t: float) -> str: ...
+
+    def still_until(self, t: float) -> float:
+        """The earliest plan time from which no vehicle moves up to `t` (used to skip holds)."""
+        ...
+
+    def positions_enu(self, times: np.ndarray, sysids: Sequence[int]) -> np.ndarray: ...
+
+
+class PlanPath:
+    """A `Plan` as the manager flies it: its active vehicles, from the first hover to the last.
+
+    PX4 flies the take-off and landing phases itself (straight up to, and down from, each
+    vehicle's hover point over its home); offboard setpoints cover everything in between.
+    """
+
+    def __init__(self, plan: Plan) -> None:
+        self.plan = plan
+        rows = np.flatnonzero(plan.active)
+        self._rows = rows
+        self.sysids = [plan.sysids[i] for i in rows]
+        phases = plan.phases
+        self.start = phases[0].t_end if phases and phases[0].name == "takeoff" else 0.0
+        self.end = phases[-1].t_start if phases and phases[-1].name == "land" else plan.duration
+        pos, _ = plan.state_at(self.start)
+        self.takeoff_altitudes = pos[rows, 2] - plan.homes[rows, 2]
+        step = np.abs(np.diff(plan.positions[:, rows], axis=0)).max(axis=(1, 2)) if len(plan.positions) > 1 \
+            else np.zeros(0)
+        self._moving = np.flatnonzero(step > 1e-4)  # sample k moves towards sample k + 1
+
+        self.origins = {sid: plan.homes[i] for i, sid in enumerate(plan.sysids)}
+        self._row_of = {sid: i for i, sid in enumerate(plan.sysids)}
+
+    def ned_state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        pos, vel = self.plan.ned_at(t)
+        return pos[self._rows], vel[self._rows]
+
+    def positions_enu(self, times: np.ndarray, sysids: Sequence[int]) -> np.ndarray:
+        """(S, n, 3) show-frame positions of some vehicles at plan times."""
+        pos, _ = self.plan.sample(np.asarray(times, float))
+        return pos[:, [self._row_of[s] for s in sysids]]
+
+    def phase_at(self, t: float) -> str:
+        return self.plan.phase_at(t).name
+
+    def still_until(self, t: float) -> float:
+        hz = self.plan.sample_hz
+        k = int(math.floor(t * hz + 1e-9))
+        if t * hz - k > 1e-9 and np.isin(k, self._moving):
+            return t  # inside a moving stretch
+        before = self._moving[self._moving < k]
+        first_still = int(before[-1]) + 1 if before.size else 0
+        return min(t, max(first_still / hz, self.start))
+
+
+class PlanClock:
+    """Plan time as a function of mission time: frozen, running, or running back."""
+
+    def __init__(self, t_plan: float) -> None:
+        self._anchor_mission = 0.0
+        self._anchor_plan = t_plan
+        self._rate = 0.0
+        self._stop_at: float | None = None
+
+    def run(self, now: float, t_from: float, rate: float = 1.0, stop_at: float | None = None) -> None:
+        self._anchor_mission, self._anchor_plan, self._rate, self._stop_at = now, t_from, rate, stop_at
+
+    def freeze(self, now: float) -> float:
+        t = self(now)[0]
+        self.run(now, t, 0.0)
+        return t
+
+    def __call__(self, now: float) -> tuple[float, float]:
+        """(plan time, its rate): the rate scales the plan's velocities (negative: running back)."""
+        t = self._anchor_plan + self._rate * (now - self._anchor_mission)
+        if self._stop_at is not None and (t - self._stop_at) * self._rate >= 0:
+            return self._stop_at, 0.0
+        return t, self._rate
+
+    @property
+    def done(self) -> bool:
+        return self._rate == 0.0 or self._stop_at is None
+
+    def reached(self, now: float) -> bool:
+        return self(now)[1] == 0.0
+
+
+_STILL = [0.0, 0.0, 0.0]
+
+
+class SetpointStream:
+    """Sends every streamed vehicle its setpoint once per tick, on absolute deadlines.
+
+    A vehicle is either following the plan (at the shared `PlanClock`), holding a
+    fixed point, or not streamed (handed to a PX4 mode such as Land). A late tick
+    is not made up: the next deadline is the next one in the future.
+    """
+
+    def __init__(self, vehicles: Sequence[Vehicle], path: FlightPath, record: MissionWriter,
+                 clock: Callable[[], float], rate_hz: float) -> None:
+        self._vehicles = list(vehicles)
+        self._by_sysid = {v.sysid: v for v in self._vehicles}
+        self._index = {sid: i for i, sid in enumerate(path.sysids)}
+        self._path = path
+        self._record = record
+        self._clock = clock
+        self.period = 1.0 / rate_hz
+        self.plan_clock = PlanClock(path.start)
+        self._holds: dict[int, Sequence[float]] = {}
+        self._following: set[int] = set()
+        self.ticks = 0
+        self.late_ticks = 0
+        self.lateness: list[float] = []  # how late each tick started (s): the loop's jitter
+        self.durations: list[float] = []  # how long each tick took (s)
+
+    def follow(self, sysids: Sequence[int]) -> None:
+        for sid in sysids:
+            self._holds.pop(sid, None)
+            self._following.add(sid)
+
+    def hold(self, sysid: int, ned: Sequence[float]) -> None:
+        self._following.discard(sysid)
+        self._holds[sysid] = ned
+
+    def release(self, sysid: int) -> None:
+        """Stop streaming to a vehicle (a PX4 mode flies it now): it has no setpoint to be off from."""
+        self._following.discard(sysid)
+        self._holds.pop(sysid, None)
+        state = self._by_sysid[sysid].state
+        state.setpoint = state.error_m = None
+
+    def streamed(self, sysid: int) -> bool:
+        return sysid in self._following or sysid in self._holds
+
+    def following(self) -> set[int]:
+        return set(self._following)
+
+    def tick(self) -> None:
+        now = self._clock()
+        t_plan, rate = self.plan_clock(now)
+        if self._following:
+            pos, vel = self._path.ned_state(t_plan)
+            pos_rows, vel_rows = pos.tolist(), (vel * rate).tolist()
+        times: list[float] = []
+        sids: list[int] = []
+        plan_ts: list[float] = []
+        neds: list[list[float]] = []
+        vels: list[list[float]] = []
+        for v in self._vehicles:
+            sid = v.sysid
+            if sid in self._following:
+                i = self._index[sid]
+                ned, vv, tp = pos_rows[i], vel_rows[i], t_plan
+            elif sid in self._holds:
+                ned, vv, tp = self._holds[sid], _STILL, math.nan
+            else:
+                continue
+            v.send_setpoint(ned, vv, 0.0)
+            times.append(self._clock())
+            sids.append(sid)
+            plan_ts.append(tp)
+            neds.append(ned)
+            vels.append(vv)
+        if sids:
+            self._record.setpoints(times, sids, plan_ts, neds, vels)
+        self.ticks += 1
+
+    async def run(self) -> None:
+        deadline = self._clock()
+        while True:
+            started = self._clock()
+            self.tick()
+            self.lateness.append(started - deadline)
+            self.durations.append(self._clock() - started)
+            deadline += self.period
+            delay = deadline - self._clock()
+            if delay < 0:
+                self.late_ticks += 1
+                deadline += math.ceil(-delay / self.period) * self.period
+                delay = deadline - self._clock()
+            await asyncio.sleep(delay)

@@ -1,0 +1,1 @@
+"""Mission records (written while flying) and their replay."""

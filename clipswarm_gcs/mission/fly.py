@@ -1,0 +1,293 @@
+"""One mission, from a sentence to a mission record: the `fly` and `replay --fly` commands.
+
+Order matters for safety: everything a user can get wrong (fleet file, fault settings,
+scorer, prompt, formation, plan) is checked before any vehicle is touched; the plan is
+made from where the vehicles really stand (read after connecting), checked, exported and
+recorded before anything is armed. Then the fleet manager flies it and the record gets
+every setpoint and telemetry sample; the screen shows a live table.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+
+from clipswarm_gcs.errors import UserError
+from clipswarm_gcs.fleet.config import FleetConfig, Home, load_fleet
+from clipswarm_gcs.fleet.display import FleetDisplay
+from clipswarm_gcs.fleet.manager import FleetManager, FlightInterrupted, FlightOptions, FlightReport, \
+    PreflightCheck, StartState, check_flyable
+from clipswarm_gcs.fleet.stream import PlanPath
+from clipswarm_gcs.formation.types import Formation
+from clipswarm_gcs.mission.record import RECORD_NAME, MissionRecord, MissionWriter, new_mission_dir
+from clipswarm_gcs.mission.replay import TrackingError, errors_table, tracking_errors
+from clipswarm_gcs.planning.types import Plan
+
+EXIT_OK, EXIT_USER, EXIT_ABORTED, EXIT_INTERRUPTED = 0, 2, 3, 130
+RESAMPLING_SLACK = 1.05
+
+
+@dataclass
+class MissionResult:
+    mission_dir: Path
+    outcome: str  # completed | aborted | interrupted | planned (dry run)
+    exit_code: int
+    plan_files: dict[str, Path] = field(default_factory=dict)
+    report: FlightReport | None = None
+    errors: list[TrackingError] = field(default_factory=list)
+
+
+def read_fleet(path: Path | None) -> tuple[FleetConfig, str]:
+    """The fleet file and its text (None: the built-in fake fleet, as sitl/fleet-fake.yaml holds)."""
+    if path is None:
+        import yaml
+
+        config = FleetConfig.demo()
+        text = yaml.safe_dump(config.to_dict(), sort_keys=False)
+    else:
+        config, text = load_fleet(path), path.read_text()
+    check_flyable(config, str(path or "built-in fleet"))
+    return config, text
+
+
+def at_real_homes(config: FleetConfig, start: StartState) -> FleetConfig:
+    """The fleet file with each vehicle's home moved to where it really booted (its NED origin)."""
+    origin_of = dict(zip(start.sysids, start.origins))
+    vehicles = [v.model_copy(update={"home": Home(east=float(origin_of[v.sysid][0]), north=float(origin_of[v.sysid][1]),
+                                                  up=float(origin_of[v.sysid][2]))})
+                for v in config.vehicles]
+    return config.model_copy(update={"vehicles": vehicles})
+
+
+def plan_for(config: FleetConfig, formation: Formation, start: StartState | None = None) -> Plan:
+    """The show plan: from the fleet file's homes (dry run) or from the vehicles' real positions."""
+    from clipswarm_gcs.planning.planner import plan_show
+
+    if start is None:
+        return plan_show(config, [formation])
+    return plan_show(at_real_homes(config, start), [formation], starts=start.positions)
+
+
+def export_plan(plan: Plan, mission_dir: Path) -> dict[str, Path]:
+    """plan.json, skybrush.zip, plan.png (the planner's export); refuses an unsafe plan."""
+    from clipswarm_gcs.planning.export import violations_text, write_outputs
+
+    if plan.safety is not None and not plan.safety.ok:
+        raise UserError("the plan breaks the safety limits, so nothing was armed: "
+                        + violations_text(plan.safety, plan.names, max_rows=3).replace("\n", "; "))
+    return write_outputs(plan, mission_dir)
+
+
+def preflight_table(checks: list[PreflightCheck]) -> Table:
+    table = Table(title="preflight", header_style="bold")
+    for col in ("id", "name", "battery", "home offset", "result"):
+        table.add_column(col)
+    for c in checks:
+        table.add_row(str(c.sysid), c.name, "-" if c.battery_pct is None else f"{c.battery_pct:.0f}%",
+                      "-" if c.home_offset_m is None else f"{c.home_offset_m:.2f} m",
+                      "[green]ok[/]" if c.ok else f"[red]{'; '.join(c.problems)}[/]")
+    return table
+
+
+@contextlib.contextmanager
+def fake_fleet_for(config: FleetConfig, console: Console) -> Iterator[None]:
+    """Run the fake fleet of the file's `sitl:` section (if any) for the duration of the block."""
+    if config.sitl is None:
+        yield
+        return
+    from clipswarm_gcs.fleet.sitl import fake_fleet
+
+    fake = fake_fleet(config)
+    try:
+        fake.start()
+    except OSError as err:
+        raise UserError(f"cannot start the fake fleet: {err}") from None
+    console.print(f"fake fleet: {len(config.vehicles)} vehicles started (sitl: fake)", style="dim")
+    try:
+        yield
+    finally:
+        fake.stop()
+
+
+async def fly_fleet(config: FleetConfig, record: MissionWriter, options: FlightOptions,
+                    make_plan: Callable[[StartState], Plan], mission_dir: Path, console: Console,
+                    live: bool = True) -> tuple[FlightReport, dict[str, Path]]:
+    """Connect, preflight, plan from the real positions, export, record, fly."""
+    async with FleetManager(config, record, options) as fm:
+        display = FleetDisplay(lambda: [fm.vehicles[s].state for s in sorted(fm.vehicles)], record.now,
+                               console=console, enabled=live, warn_error_m=options.max_deviation_m / 2)
+        fm.on_message = display.message
+
+        async def refresh() -> None:
+            while True:
+                display.phase(fm.phase, fm.progress)
+                display.update()
+                await asyncio.sleep(0.25)
+
+        with display:
+            painter = asyncio.create_task(refresh(), name="display")
+            try:
+                display.message(f"connecting to {len(config.vehicles)} vehicles ...")
+                await fm.connect()
+                checks = await fm.preflight()
+                if not all(c.ok for c in checks):
+                    await fm.refuse_preflight(checks)
+                    console.print(preflight_table(checks))
+                    bad = [f"{c.name}: {', '.join(c.problems)}" for c in checks if not c.ok]
+                    raise UserError(f"preflight failed for {len(bad)} of {len(checks)} vehicles, nothing was "
+                                    f"armed: {'; '.join(bad[:5])}")
+                display.message("preflight ok; planning from the vehicles' positions ...")
+                fm.phase = "planning"
+                # Planning and its export take seconds: off the loop, so telemetry keeps flowing.
+                plan = await asyncio.to_thread(make_plan, fm.start_state())
+                record.plan(plan.to_dict())
+                files = await asyncio.to_thread(export_plan, plan, mission_dir)
+                display.message(f"plan: {plan.duration:.0f} s, {int(plan.active.sum())} vehicles fly; "
+                                f"{', '.join(p.name for p in plan.phases)}")
+                report = await fm.fly(PlanPath(plan))
+            finally:
+                painter.cancel()
+                await asyncio.gather(painter, return_exceptions=True)
+                display.phase(fm.phase, fm.progress)
+    return report, files
+
+
+def run_flight(config: FleetConfig, fleet_path: Path | None, fleet_text: str,
+               make_plan: Callable[[StartState], Plan], mission_dir: Path, options: FlightOptions,
+               meta: dict[str, Any], console: Console, live: bool = True) -> MissionResult:
+    """Fly one mission into `mission_dir/record.jsonl`, with the fake fleet if the file asks for one."""
+    record = MissionWriter(mission_dir / RECORD_NAME, meta=meta)
+    record.fleet(fleet_path, fleet_text, config.to_dict())
+    outcome, report = "crashed", None
+    try:
+        with fake_fleet_for(config, console):
+            report, files = asyncio.run(fly_fleet(config, record, options, make_plan, mission_dir, console, live))
+        outcome = report.outcome
+    except UserError as err:
+        outcome = "refused"
+        record.event("refused", reason=str(err))
+        raise
+    except FlightInterrupted as err:
+        outcome = "interrupted"
+        record.event("interrupted", reason=str(err))
+        console.print(f"{err}; mission record: {mission_dir / RECORD_NAME}", style="yellow")
+        return MissionResult(mission_dir, outcome, EXIT_INTERRUPTED)
+    finally:
+        summary: dict[str, Any] = {}
+        if outcome not in ("crashed", "refused") and report is not None:
+            summary = {"landed": report.landed, "unaccounted": report.unaccounted, "faults": report.faults,
+                       "decisions": report.decisions, "stream": report.streamed}
+        record.close(outcome, **summary)
+    errors = tracking_errors(MissionRecord.load(record.path))
+    code = {"completed": EXIT_OK, "interrupted": EXIT_INTERRUPTED}.get(outcome, EXIT_ABORTED)
+    return MissionResult(mission_dir, outcome, code, files, report, errors)
+
+
+def print_result(result: MissionResult, config: FleetConfig, console: Console) -> None:
+    r = result.report
+    names = {v.sysid: v.name for v in config.vehicles}
+    if result.errors:
+        console.print(errors_table(result.errors, names))
+    if r is not None:
+        for text in r.faults:
+            console.print(f"fault: {text}", style="red")
+        for text in r.decisions:
+            console.print(f"decision: {text}", style="yellow")
+        if r.unaccounted:
+            console.print(f"NOT landed or out of reach: {', '.join(names[s] for s in r.unaccounted)}; "
+                          "their own failsafe is in charge: check them", style="bold red")
+        console.print(f"{result.outcome}: {len(r.landed)} landed and disarmed; "
+                      f"{int(r.streamed.get('ticks', 0))} setpoint ticks at {r.streamed.get('rate_hz', 0):g} Hz "
+                      f"({int(r.streamed.get('late_ticks', 0))} late)")
+    console.print(f"mission record: {result.mission_dir / RECORD_NAME}")
+
+
+def fly_prompt(prompt: str, fleet_path: Path | None, *, formation_path: Path | None, clip: str | None, precision: str,
+               search_overrides: dict[str, Any], seed: int, missions: Path, options: FlightOptions,
+               dry_run: bool, live: bool, console: Console) -> MissionResult:
+    """`clipswarm-gcs fly`: search (or load) the formation, then plan and fly it (or only plan it)."""
+    from clipswarm_gcs.formation.search import SearchParams, check_prompt
+
+    config, text = read_fleet(fleet_path)
+    if config.sitl is not None and not dry_run:
+        from clipswarm_gcs.fleet.sitl import fake_fleet
+
+        fake_fleet(config)  # its faults and parameters are checked now, not after the search
+    if formation_path is not None:
+        formation = Formation.load(formation_path)
+    else:
+        from clipswarm_gcs.formation.live import search_live
+        from clipswarm_gcs.formation.scorers import make_scorer
+
+        from clipswarm_gcs.planning.geometry import required_spacing
+
+        check_prompt(prompt)
+        params = SearchParams.scaled(**{"robots": len(config.vehicles), **search_overrides,
+                                        "spacing": required_spacing(config.show, config.limits)})
+        if params.robots > len(config.vehicles):
+            raise UserError(f"--robots {params.robots} is more than the {len(config.vehicles)} vehicles of "
+                            f"{fleet_path or 'the built-in fleet'}")
+        with console.status(f"loading scorer {clip or 'bundled'} ..."):
+            scorer = make_scorer(clip, precision)
+        formation = search_live(prompt, scorer, params, seed, console)
+        console.print(f"formation: {formation.robots} robots, score {formation.score:.4f} ({formation.scorer})")
+    mission_dir = new_mission_dir(missions, prompt or formation.prompt)
+    formation.save(mission_dir / "formation.json")
+    if dry_run:
+        plan = plan_for(config, formation)
+        files = export_plan(plan, mission_dir)
+        console.print(f"dry run: plan {plan.duration:.0f} s for {int(plan.active.sum())} vehicles, "
+                      f"nothing connected; {', '.join(str(p) for p in files.values())}")
+        return MissionResult(mission_dir, "planned", EXIT_OK, files)
+    meta = {"command": "fly", "prompt": prompt, "formation": str(mission_dir / "formation.json"),
+            "policy": options.policy.value, "rate_hz": options.rate_hz}
+    result = run_flight(config, fleet_path, text, lambda start: plan_for(config, formation, start), mission_dir,
+                        options, meta, console, live)
+    print_result(result, config, console)
+    return result
+
+
+def refly_record(record_path: Path, fleet_path: Path, *, missions: Path, options: FlightOptions, live: bool,
+                 console: Console) -> MissionResult:
+    """`clipswarm-gcs replay --fly`: fly a completed mission's setpoints again on a fleet."""
+    from clipswarm_gcs.mission.replay import recorded_plan
+
+    rec = MissionRecord.load(record_path)
+    recorded = recorded_plan(rec)
+    config, text = read_fleet(fleet_path)
+    missing = sorted(set(recorded.sysids) - set(config.sysids))
+    if missing:
+        raise UserError(f"the record flew sysids {missing}, which {fleet_path} does not list")
+
+    def make_plan(start: StartState) -> Plan:
+        origin_of = dict(zip(start.sysids, start.origins))
+        for v in recorded.vehicles:
+            offset = float(np.linalg.norm(origin_of[v["sysid"]][:2] - np.asarray(v["home"])[:2]))
+            if offset > options.home_tolerance_m:
+                raise UserError(f"{v['name']} stands {offset:.1f} m from where it flew from in the record; "
+                                f"re-flying needs it within {options.home_tolerance_m:g} m, nothing was armed")
+            v["home"] = [float(x) for x in origin_of[v["sysid"]]]
+        from clipswarm_gcs.fleet.config import Limits
+        from clipswarm_gcs.planning.safety import check
+
+        # Resampled 20 Hz setpoints: speeds and accelerations get 5 % slack, distances none.
+        slack = {k: v * RESAMPLING_SLACK for k, v in recorded.limits.items()
+                 if k.startswith("max_speed") or k == "max_acceleration"}
+        recorded.safety = check(recorded.positions, recorded.velocities, recorded.sample_hz,
+                                Limits.model_validate({**recorded.limits, **slack}))
+        return recorded
+
+    mission_dir = new_mission_dir(missions, f"refly-{rec.path.parent.name}")
+    meta = {"command": "replay --fly", "replay_of": str(rec.path), "policy": options.policy.value,
+            "rate_hz": options.rate_hz}
+    result = run_flight(config, fleet_path, text, make_plan, mission_dir, options, meta, console, live)
+    print_result(result, config, console)
+    return result

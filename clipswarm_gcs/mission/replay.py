@@ -1,0 +1,304 @@
+"""Replay a mission record: what was planned against what was flown, and fly it again.
+
+- `tracking_errors`: per vehicle, the distance between each telemetry position and the
+  setpoint in force at that moment, while the vehicle followed the plan (mean, max), and
+  the same over the last second of each formation hold (how well the shape was held).
+- `plot_record`: planned vs flown tracks (in the show plane and seen from above) and the
+  tracking error over time, as PNG files.
+- `animate_record`: the formation over time (GIF with pillow, MP4 with ffmpeg).
+- `recorded_plan`: the setpoints a completed mission sent, as a `Plan` to fly again.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from clipswarm_gcs.errors import UserError
+from clipswarm_gcs.mission.record import MissionRecord
+from clipswarm_gcs.planning.frames import enu_to_ned_vector, heading_axes, ned_to_enu
+from clipswarm_gcs.planning.types import Phase, Plan
+
+FOLLOW_GAP_S = 0.25  # setpoints further apart than this end a stretch of plan-following
+HOLD_END_S = 1.0
+
+
+@dataclass
+class TrackingError:
+    sysid: int
+    samples: int
+    mean_m: float
+    max_m: float
+    hold_end_m: float  # mean error over the last second of the formation hold(s); nan if never held
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"sysid": self.sysid, "samples": self.samples, "mean_m": self.mean_m, "max_m": self.max_m,
+                "hold_end_m": self.hold_end_m}
+
+
+def _plan_of(rec: MissionRecord) -> Plan | None:
+    return Plan.from_dict(rec.plan) if rec.plan else None
+
+
+def _following(sp: np.ndarray) -> np.ndarray:
+    """Rows of a vehicle's setpoints (t, plan_t, ...) sent while it followed the plan."""
+    return sp[np.isfinite(sp[:, 1])] if len(sp) else sp
+
+
+def _setpoint_at(sp: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Setpoint NED and plan time at times `t`, linear between setpoints; mask of times inside a stretch."""
+    ts = sp[:, 0]
+    k = np.clip(np.searchsorted(ts, t) - 1, 0, len(ts) - 2)
+    inside = (t >= ts[0]) & (t <= ts[-1]) & (ts[k + 1] - ts[k] <= FOLLOW_GAP_S)
+    u = np.clip((t - ts[k]) / np.maximum(ts[k + 1] - ts[k], 1e-9), 0.0, 1.0)[:, None]
+    ned = sp[k, 2:5] * (1 - u) + sp[k + 1, 2:5] * u
+    plan_t = sp[k, 1] * (1 - u[:, 0]) + sp[k + 1, 1] * u[:, 0]
+    return ned, plan_t, inside
+
+
+def vehicle_errors(rec: MissionRecord, sysid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(times, errors, plan times) of one vehicle while it followed the plan."""
+    sp = _following(rec.setpoints.get(sysid, np.zeros((0, 8))))
+    track = rec.track(sysid)
+    if len(sp) < 2 or len(track) == 0:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    ned, plan_t, inside = _setpoint_at(sp, track[:, 0])
+    err = np.linalg.norm(track[:, 1:4] - ned, axis=1)
+    return track[inside, 0], err[inside], plan_t[inside]
+
+
+def tracking_errors(rec: MissionRecord) -> list[TrackingError]:
+    """Per-vehicle tracking error of a record (vehicles that never followed the plan are left out)."""
+    plan = _plan_of(rec)
+    holds = [p for p in plan.phases if p.name == "hold"] if plan else []
+    out = []
+    for sid in sorted(rec.setpoints):
+        t, err, plan_t = vehicle_errors(rec, sid)
+        if len(err) == 0:
+            continue
+        ends = [err[(plan_t >= h.t_end - HOLD_END_S) & (plan_t <= h.t_end)] for h in holds]
+        ends = [e for e in ends if len(e)]
+        hold_end = float(np.mean(np.concatenate(ends))) if ends else math.nan
+        out.append(TrackingError(sid, len(err), float(err.mean()), float(err.max()), hold_end))
+    return out
+
+
+def errors_table(errors: list[TrackingError], names: dict[int, str]) -> Any:
+    """A rich Table of per-vehicle tracking errors."""
+    from rich.table import Table
+
+    table = Table(title="tracking error (telemetry vs setpoint while following the plan)", header_style="bold")
+    for col in ("id", "name", "samples", "mean m", "max m", "hold end m"):
+        table.add_column(col, justify="right")
+    for e in errors:
+        table.add_row(str(e.sysid), names.get(e.sysid, ""), str(e.samples), f"{e.mean_m:.3f}", f"{e.max_m:.3f}",
+                      "-" if math.isnan(e.hold_end_m) else f"{e.hold_end_m:.3f}")
+    return table
+
+
+# --- pictures ---------------------------------------------------------------------------------
+
+def _flown_enu(rec: MissionRecord, plan: Plan, sysid: int) -> np.ndarray:
+    """(k, 4) t, east, north, up of one vehicle's telemetry, in the show frame."""
+    track = rec.track(sysid)
+    i = plan.sysids.index(sysid)
+    return np.column_stack([track[:, 0], ned_to_enu(track[:, 1:4], plan.homes[i])]) if len(track) else \
+        np.zeros((0, 4))
+
+
+def _show_axes(plan: Plan) -> tuple[np.ndarray, np.ndarray, str, str]:
+    """Two show-frame axes spanning the formation's plane, and their labels."""
+    right, forward = heading_axes(float(plan.show.get("heading", 0.0)))
+    if plan.show.get("plane", "vertical") == "vertical":
+        return right, np.array([0.0, 0.0, 1.0]), "right of the heading (m)", "up (m)"
+    return right, forward, "right of the heading (m)", "along the heading (m)"
+
+
+def _require_plan(rec: MissionRecord) -> Plan:
+    plan = _plan_of(rec)
+    if plan is None:
+        raise UserError(f"mission record {rec.path} has no plan line (it was cut off before the plan); "
+                        "nothing to compare the flight with")
+    return plan
+
+
+def plot_record(rec: MissionRecord, out_dir: Path) -> list[Path]:
+    """tracks.png (planned vs flown, show plane and top view) and errors.png; returns the files."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plan = _require_plan(rec)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    a1, a2, l1, l2 = _show_axes(plan)
+    fig, (ax_plane, ax_top) = plt.subplots(1, 2, figsize=(13, 6))
+    colours = plt.get_cmap("tab20")
+    for i, sid in enumerate(plan.sysids):
+        c = colours(i % 20)
+        planned = plan.positions[:, i]
+        ax_plane.plot(planned @ a1, planned @ a2, "--", color=c, lw=0.8, alpha=0.7)
+        ax_top.plot(planned[:, 0], planned[:, 1], "--", color=c, lw=0.8, alpha=0.7)
+        flown = _flown_enu(rec, plan, sid)
+        if len(flown):
+            ax_plane.plot(flown[:, 1:] @ a1, flown[:, 1:] @ a2, "-", color=c, lw=1.2, label=f"{sid}")
+            ax_top.plot(flown[:, 1], flown[:, 2], "-", color=c, lw=1.2)
+    for f in plan.formations:
+        targets = np.asarray(f["targets"])
+        ax_plane.scatter(targets @ a1, targets @ a2, marker="x", color="k", s=30, zorder=5)
+    ax_plane.set(title="show plane: planned (dashed) vs flown", xlabel=l1, ylabel=l2, aspect="equal")
+    ax_top.set(title="from above", xlabel="east (m)", ylabel="north (m)", aspect="equal")
+    if len(plan.sysids) <= 20:
+        ax_plane.legend(title="sysid", fontsize="small", ncols=2)
+    fig.tight_layout()
+    tracks = out_dir / "tracks.png"
+    fig.savefig(tracks, dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(11, 4.5))
+    for i, sid in enumerate(sorted(rec.setpoints)):
+        t, err, _ = vehicle_errors(rec, sid)
+        if len(err):
+            ax.plot(t, err, lw=0.9, color=colours(i % 20), label=str(sid))
+    for e in rec.events:
+        if e["what"] in ("fault", "policy"):
+            ax.axvline(e["t"], color="red" if e["what"] == "fault" else "orange", lw=0.8, ls=":")
+    ax.set(title="tracking error (telemetry vs setpoint)", xlabel="mission time (s)", ylabel="error (m)")
+    if len(rec.setpoints) <= 20:
+        ax.legend(title="sysid", fontsize="small", ncols=4)
+    fig.tight_layout()
+    errors = out_dir / "errors.png"
+    fig.savefig(errors, dpi=110)
+    plt.close(fig)
+    return [tracks, errors]
+
+
+def animate_record(rec: MissionRecord, out: Path, fps: float = 10.0, speed: float = 1.0) -> Path:
+    """The formation as flown (dots) and as commanded (rings) in the show plane, over the whole record."""
+    suffix = out.suffix.lower()
+    if suffix not in (".gif", ".mp4"):
+        raise UserError(f"animation {out} must end in .gif or .mp4")
+    if suffix == ".mp4" and shutil.which("ffmpeg") is None:
+        raise UserError("an MP4 animation needs ffmpeg on PATH; install it, or ask for a .gif")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
+
+    plan = _require_plan(rec)
+    a1, a2, l1, l2 = _show_axes(plan)
+    flown = {sid: _flown_enu(rec, plan, sid) for sid in plan.sysids}
+    flown = {sid: f for sid, f in flown.items() if len(f)}
+    if not flown:
+        raise UserError(f"mission record {rec.path} has no position telemetry to animate")
+    commanded: dict[int, np.ndarray] = {}
+    for sid, sp in rec.setpoints.items():
+        if sid in plan.sysids and len(sp):
+            i = plan.sysids.index(sid)
+            commanded[sid] = np.column_stack([sp[:, 0], ned_to_enu(sp[:, 2:5], plan.homes[i])])
+    t0 = min(f[0, 0] for f in flown.values())
+    t1 = max(f[-1, 0] for f in flown.values())
+    frames = np.arange(t0, t1, speed / fps)
+    allpts = np.concatenate([f[:, 1:] for f in flown.values()] + [plan.positions.reshape(-1, 3)])
+    x, y = allpts @ a1, allpts @ a2
+    pad = 2.0
+
+    def at(track: np.ndarray, t: float) -> np.ndarray | None:
+        if t < track[0, 0] or t > track[-1, 0]:
+            return None
+        return np.array([np.interp(t, track[:, 0], track[:, k]) for k in (1, 2, 3)])
+
+    fig, ax = plt.subplots(figsize=(7, 6))
+    ax.set(xlim=(x.min() - pad, x.max() + pad), ylim=(y.min() - pad, y.max() + pad), aspect="equal",
+           xlabel=l1, ylabel=l2)
+    dots = ax.scatter([], [], s=40, color="tab:blue", label="flown")
+    rings = ax.scatter([], [], s=90, facecolors="none", edgecolors="tab:orange", label="setpoint")
+    title = ax.set_title("")
+    ax.legend(loc="upper right", fontsize="small")
+
+    def draw(t: float) -> tuple[Any, ...]:
+        pts = [p for p in (at(f, t) for f in flown.values()) if p is not None]
+        sps = [p for p in (at(c, t) for c in commanded.values()) if p is not None]
+        dots.set_offsets(np.array([[p @ a1, p @ a2] for p in pts]) if pts else np.zeros((0, 2)))
+        rings.set_offsets(np.array([[p @ a1, p @ a2] for p in sps]) if sps else np.zeros((0, 2)))
+        title.set_text(f"{plan.formations[0]['prompt'] if plan.formations else ''}   t = {t - t0:5.1f} s")
+        return dots, rings, title
+
+    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    writer = PillowWriter(fps=fps) if suffix == ".gif" else FFMpegWriter(fps=fps)
+    anim.save(out, writer=writer)
+    plt.close(fig)
+    return out
+
+
+# --- flying a record again ---------------------------------------------------------------------
+
+def recorded_plan(rec: MissionRecord) -> Plan:
+    """The plan-following setpoints of a completed mission as a `Plan` (show frame, uniform samples).
+
+    The plan covers what the ground station streamed in offboard: from the first hover after
+    take-off to the last hover before landing; PX4 flies the take-off and landing again.
+    """
+    if not rec.complete or rec.end.get("outcome") != "completed":
+        outcome = rec.end.get("outcome") if rec.end else "cut off"
+        raise UserError(f"mission record {rec.path} did not complete (outcome: {outcome}); only a completed "
+                        "mission can be flown again")
+    plan = _require_plan(rec)
+    rows = {sid: _following(sp) for sid, sp in rec.setpoints.items() if sid in plan.sysids}
+    rows = {sid: sp[np.argsort(sp[:, 1], kind="stable")] for sid, sp in rows.items() if len(sp) >= 2}
+    if not rows:
+        raise UserError(f"mission record {rec.path} has no plan-following setpoints to fly again")
+    start = max(sp[0, 1] for sp in rows.values())
+    end = min(sp[-1, 1] for sp in rows.values())
+    hz = plan.sample_hz
+    times = start + np.arange(int(math.floor((end - start) * hz + 1e-9)) + 1) / hz
+    idx = [plan.sysids.index(sid) for sid in sorted(rows)]
+    pos = np.zeros((len(times), len(idx), 3))
+    vel = np.zeros_like(pos)
+    for j, sid in enumerate(sorted(rows)):
+        sp, home = rows[sid], plan.homes[idx[j]]
+        for k in range(3):
+            pos[:, j, k] = np.interp(times, sp[:, 1], ned_to_enu(sp[:, 2:5], home)[:, k])
+            # the NED <-> ENU swap is its own inverse
+            vel[:, j, k] = np.interp(times, sp[:, 1], enu_to_ned_vector(sp[:, 5:8])[:, k])
+    phases = [Phase(p.name, max(p.t_start, start) - start, min(p.t_end, end) - start, p.formation, p.layers)
+              for p in plan.phases if p.t_end > start and p.t_start < end]
+    vehicles = [dict(plan.vehicles[i], index=j, active=True) for j, i in enumerate(idx)]
+    return Plan(vehicles=vehicles, formations=plan.formations, assignment=[], phases=phases, sample_hz=hz,
+                positions=pos, velocities=vel, limits=plan.limits, show=plan.show,
+                options={**plan.options, "replay_of": str(rec.path)}, fleet=plan.fleet, safety=None)
+
+
+def replay_report(path: Path, *, out: Path | None, plots: bool, animation: Path | None, fps: float,
+                  console: Any) -> list[TrackingError]:
+    """`clipswarm-gcs replay`: what the record holds, its tracking errors, plots and animation."""
+    rec = MissionRecord.load(path)
+    for note in rec.notes:
+        console.print(f"note: {note}; replaying up to the cut", style="yellow")
+    outcome = rec.end["outcome"] if rec.end else "unknown (record cut off)"
+    meta = rec.header.get("meta", {})
+    console.print(f"{rec.path}: {meta.get('command', 'mission')} {meta.get('prompt', '')!r}, outcome {outcome}, "
+                  f"{len(rec.sysids)} vehicles, {sum(len(s) for s in rec.setpoints.values())} setpoints, "
+                  f"{sum(len(r) for f in rec.telemetry.values() for r in f.values())} telemetry samples")
+    for e in rec.events:
+        if e["what"] in ("fault", "policy", "link_lost", "link_back", "refused", "command_failed"):
+            who = f"vehicle {e['sysid']}" if e.get("sysid") is not None else "fleet"
+            detail = ", ".join(f"{k}={v}" for k, v in e["detail"].items())
+            console.print(f"  t={e['t']:7.2f}  {e['what']:<14} {who}: {detail}", highlight=False)
+    errors = tracking_errors(rec)
+    names = {v["sysid"]: v["name"] for v in (rec.plan or {}).get("vehicles", [])}
+    console.print(errors_table(errors, names))
+    out_dir = out or rec.path.parent / "replay"
+    if plots:
+        files = plot_record(rec, out_dir)
+        console.print(f"plots: {', '.join(str(f) for f in files)}")
+    if animation is not None:
+        console.print(f"animation: {animate_record(rec, animation, fps)}")
+    return errors

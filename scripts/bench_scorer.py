@@ -1,0 +1,91 @@
+"""Search-loop throughput against the raw image encoder, in one run.
+
+For an open_clip model with random weights (no download), per precision:
+  raw  - `encode_image` on ready, normalised tensors, batch after batch;
+  loop - the whole search (`search()`: draw, normalise, encode, select, breed),
+         evaluations per second over its iterations.
+The raw timing is taken before and after the loop and averaged, so a change
+in machine load hits both alike. The ratio loop/raw says how much of the
+encoder's speed the search keeps (target >= 0.9). Prints a markdown table.
+
+    .venv/bin/python scripts/bench_scorer.py                   # ViT-B-32, fp32 and bf16, hull and alpha
+    .venv/bin/python scripts/bench_scorer.py --precisions bf16 --contours hull
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+import numpy as np
+import open_clip
+import torch
+
+from clipswarm_gcs.formation.render import Drawer
+from clipswarm_gcs.formation.scorers.openclip import ClipScorer, ImageNorm, resolve_device
+from clipswarm_gcs.formation.search import Iteration, SearchParams, search
+
+
+def raw_encoder(scorer: ClipScorer, images: int, batch_size: int) -> float:
+    """Images per second of the encoder alone on one prepared batch, encoded over and over."""
+    rng = np.random.default_rng(0)
+    batch = scorer.prepare(Drawer(scorer.image_size).draw(rng.uniform(0, 100, (batch_size, 70, 2))).images)
+    scorer.encode_prepared(batch)  # warm-up
+    rounds = max(1, images // batch_size)
+    start = time.perf_counter()
+    for _ in range(rounds):
+        scorer.encode_prepared(batch)
+    return rounds * batch_size / (time.perf_counter() - start)
+
+
+def search_loop(scorer: ClipScorer, params: SearchParams) -> float:
+    """Evaluations per second of the whole search, first drawing to last score."""
+    last: list[Iteration] = []
+    search("a diamond", scorer, params, seed=0, progress=last.append)
+    return last[-1].evals_per_second
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", default="ViT-B-32")
+    ap.add_argument("--precisions", nargs="+", default=["fp32", "bf16"])
+    ap.add_argument("--contours", nargs="+", default=["hull", "alpha"])
+    ap.add_argument("--device", default=None)
+    ap.add_argument("--batch-size", type=int, default=64)
+    ap.add_argument("--raw-images", type=int, default=128, help="images the raw encoder timing covers")
+    ap.add_argument("--population", type=int, default=128,
+                    help="n, a multiple of the batch size; b, k, r scale with it from Table 1 (128: b 3, k 20, r 24)")
+    ap.add_argument("--iterations", type=int, default=2)
+    args = ap.parse_args()
+
+    device = resolve_device(args.device)
+    q = args.population / 1600  # Table 1 scaled: n = b + 22b (alter) + 5b (interior) + k + r
+    best, sampled = max(1, round(40 * q)), round(250 * q)
+    base = SearchParams(population=args.population, best=best, sampled=sampled,
+                        random=max(0, args.population - 28 * best - sampled), iterations=args.iterations,
+                        batch_size=args.batch_size)
+    torch.manual_seed(0)
+    model = open_clip.create_model(args.model, pretrained=None)
+    tokenizer = open_clip.get_tokenizer(args.model)
+    print(f"{args.model} random weights on {device} ({platform.machine()} "
+          f"{torch.backends.cpu.get_cpu_capability()}, {os.cpu_count()} cores, torch {torch.__version__}, "
+          f"{torch.get_num_threads()} threads); "
+          f"batch {args.batch_size}, loop: n={base.population} m={base.robots} x {base.iterations} iterations\n")
+    print("| model | precision | contour | raw encoder, img/s (before, after) | search loop, evals/s | loop / raw |")
+    print("|---|---|---|---|---|---|")
+    for precision in args.precisions:
+        scorer = ClipScorer(model, tokenizer, ImageNorm.from_model(model), device=device, precision=precision,
+                            id=f"{args.model}:random")
+        for contour in args.contours:
+            before = raw_encoder(scorer, args.raw_images // 2, args.batch_size)
+            loop = search_loop(scorer, SearchParams(**{**base.__dict__, "contour": contour}))
+            after = raw_encoder(scorer, args.raw_images // 2, args.batch_size)
+            raw = (before + after) / 2  # around the loop, so a change in machine load hits both alike
+            print(f"| {args.model} | {precision} | {contour} | {raw:.1f} ({before:.1f}, {after:.1f}) | {loop:.1f} "
+                  f"| {loop / raw:.2f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,98 @@
+"""End to end: does the search with the bundled model produce the shape the prompt names?
+
+    python scripts/eval_formations.py                      # the bar: 9 prompts x 3 seeds x 50 iterations, n 1600
+    python scripts/eval_formations.py --iterations 15 --population 400 --seeds 1   # a quicker look
+
+For each prompt and seed it runs the search (m = 70 and the paper's other
+defaults unless overridden), then takes the final formation's contour (hull,
+or alpha where the prompt is listed with it), centres it and scales it to
+area 1, and computes its IoU with every vocabulary shape (upright). A run
+passes when the prompt's shape ranks first with IoU >= 0.88 (convex shapes)
+or >= 0.7 (concave). Prints one row per run and the time per prompt.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from rich.console import Console
+from rich.table import Table
+
+from clipswarm_gcs.formation.scorers.bundled import load_bundled, shape_in
+from clipswarm_gcs.formation.search import SearchParams, search
+from clipswarm_gcs.formation.training_data import SHAPES, contour_ious
+
+PROMPTS: tuple[tuple[str, str], ...] = (
+    ("a diamond", "hull"), ("a circle outline", "hull"), ("the contour of a drop", "hull"),
+    ("the contour of a kite", "hull"), ("a hexagon", "hull"), ("a square", "hull"), ("a triangle", "hull"),
+    ("a star", "alpha"), ("the contour of a house", "alpha"),
+)
+CONVEX_BAR, CONCAVE_BAR = 0.88, 0.7
+
+
+def scaled_params(population: int, iterations: int, robots: int, contour: str) -> SearchParams:
+    """Table 1's proportions (b 40, k 250, r 230, h 5 of n 1600) at another population size."""
+    f = population / 1600
+    return SearchParams(robots=robots, iterations=iterations, population=population, best=max(2, round(40 * f)),
+                        sampled=round(250 * f), random=round(230 * f), contour=contour)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--iterations", type=int, default=50)
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--population", type=int, default=1600)
+    ap.add_argument("--robots", type=int, default=70)
+    ap.add_argument("--prompts", nargs="*", help="only these prompts (default: all nine)")
+    ap.add_argument("--json", type=Path, help="also write every run's numbers here")
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+
+    scorer = load_bundled("fp32", "cpu")
+    names = list(SHAPES)
+    console = Console()
+    table = Table(title=f"search with {scorer.id}: m {args.robots}, n {args.population}, {args.iterations} iterations")
+    for col in ("prompt", "contour", "seed", "IoU true", "best rival", "rank", "pass", "s"):
+        table.add_column(col)
+    runs, passed = [], 0
+    prompts = [p for p in PROMPTS if not args.prompts or p[0] in args.prompts]
+    for prompt, contour in prompts:
+        true = shape_in(prompt)
+        assert true is not None
+        bar = CONVEX_BAR if SHAPES[true].convex else CONCAVE_BAR
+        t0 = time.perf_counter()
+        for seed in range(args.seeds):
+            t = time.perf_counter()
+            params = scaled_params(args.population, args.iterations, args.robots, contour)
+            formation = search(prompt, scorer, params, seed=seed)
+            ious = contour_ious(formation.positions[None], contour)[0]
+            order = np.argsort(-ious)
+            rank = int(np.where(order == names.index(true))[0][0]) + 1
+            rival = next(j for j in order if names[j] != true)
+            own = float(ious[names.index(true)])
+            ok = rank == 1 and own >= bar
+            passed += ok
+            dt = time.perf_counter() - t
+            runs.append({"prompt": prompt, "contour": contour, "seed": seed, "true": true, "iou": own, "rank": rank,
+                         "ious": {n: float(v) for n, v in zip(names, ious)}, "score": formation.score,
+                         "seconds": dt, "positions": formation.positions.tolist()})
+            table.add_row(prompt, contour, str(seed), f"{own:.3f}", f"{names[rival]} {ious[rival]:.3f}", str(rank),
+                          "yes" if ok else "[red]no[/]", f"{dt:.0f}")
+            console.print(f"{prompt!r} seed {seed}: IoU {own:.3f}, rank {rank}, rival {names[rival]} "
+                          f"{ious[rival]:.3f}, {dt:.0f} s", highlight=False)
+        console.print(f"  time per prompt ({args.seeds} seeds): {time.perf_counter() - t0:.0f} s", highlight=False)
+    console.print(table)
+    console.print(f"passed {passed} of {len(runs)} runs (true shape first, IoU >= {CONVEX_BAR} convex / "
+                  f"{CONCAVE_BAR} concave)")
+    if args.json:
+        args.json.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "runs": runs}, indent=1))
+
+
+if __name__ == "__main__":
+    main()

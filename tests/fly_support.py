@@ -1,0 +1,128 @@
+"""Shared pieces of the fly/replay tests: a small fast fake fleet file and the real CLI as a process."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from clipswarm_gcs.mission.record import MissionRecord
+from clipswarm_gcs.planning.frames import ned_to_enu
+from clipswarm_gcs.planning.types import Plan
+from clipswarm_gcs.sim import free_udp_ports
+
+ORIGIN = {"lat": 47.397742, "lon": 8.545594, "alt": 488.0}
+FAST_PX4 = {"MPC_TKO_SPEED": 3.0, "MPC_Z_VEL_MAX_DN": 3.0, "MPC_LAND_SPEED": 2.0, "MPC_LAND_ALT2": 2.0,
+            "COM_DISARM_LAND": 1.0}
+"""Quick take-offs and landings, so that a whole flight takes seconds, not minutes."""
+MIN_SEPARATION = 2.0
+
+
+def write_fleet(path: Path, count: int = 5, *, faults: dict[Any, dict[str, Any]] | None = None,
+                sitl: bool = True, hold: float = 2.0, size: float = 8.0, extra: dict[str, Any] | None = None) -> Path:
+    """A small fleet on free ports: homes 4 m apart, a vertical show `size` m tall in front of them."""
+    ports = free_udp_ports(count)
+    cols = 3
+    vehicles = [{"name": f"drone-{i + 1}", "url": f"udpin://127.0.0.1:{port}", "sysid": i + 1,
+                 "home": {"east": 4.0 * (i % cols) - 4.0, "north": 4.0 * (i // cols) - 2.0}}
+                for i, port in enumerate(ports)]
+    data: dict[str, Any] = {
+        "version": 1,
+        "vehicles": vehicles,
+        "show": {"origin": ORIGIN, "plane": "vertical", "heading": 0, "center": [0, 8], "altitude": 3 + size / 2,
+                 "size": size, "hold": hold, "layer_spacing": 2.5},
+        "limits": {"min_separation": MIN_SEPARATION, "max_speed_xy": 4, "max_speed_up": 3, "max_speed_down": 3,
+                   "max_acceleration": 3, "max_jerk": 6, "min_altitude": 2.5, "max_altitude": 40},
+    }
+    if sitl:
+        data["sitl"] = {"kind": "fake", "count": count, "seed": 1, "faults": faults or {}, "params": FAST_PX4}
+    data.update(extra or {})
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def diamond_file(path: Path, robots: int = 5) -> Path:
+    """A hand-made diamond formation (corners and centre), to fly without a search."""
+    corners = [(50, 90), (10, 50), (50, 10), (90, 50), (50, 50), (30, 70), (70, 70), (30, 30), (70, 30)]
+    data = {"format": "clipswarm-gcs/formation", "version": 1, "positions": corners[:robots],
+            "prompt": "a diamond", "score": 1.0, "contour": "hull", "scorer": "hand", "seed": 0, "params": {},
+            "history": [], "canvas": 100.0}
+    path.write_text(json.dumps(data))
+    return path
+
+
+def cli(*args: str) -> list[str]:
+    return [sys.executable, "-c", "from clipswarm_gcs.cli import app; app()", *args]
+
+
+def run_cli(*args: str, timeout: float = 180.0) -> subprocess.CompletedProcess[str]:
+    """The real command line in its own process (exit codes and all); never left running."""
+    return subprocess.run(cli(*args), capture_output=True, text=True, timeout=timeout,
+                          env={**os.environ, "COLUMNS": "160"})
+
+
+def run_cli_and_signal(args: list[str], missions: Path, when: str, timeout: float = 180.0
+                       ) -> tuple[subprocess.CompletedProcess[str], float]:
+    """Start the CLI, send it SIGINT once its record reports phase `when`; returns the result."""
+    proc = subprocess.Popen(cli(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "COLUMNS": "160"})
+    sent_at = float("nan")
+    try:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and proc.poll() is None:
+            records = list(missions.glob("*/record.jsonl"))
+            if records and f'"phase":"{when}"' in records[0].read_text():
+                proc.send_signal(signal.SIGINT)
+                sent_at = time.monotonic()
+                break
+            time.sleep(0.1)
+        out, err = proc.communicate(timeout=max(1.0, deadline - time.monotonic()))
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err), sent_at
+
+
+def only_record(missions: Path) -> MissionRecord:
+    records = sorted(missions.glob("*/record.jsonl"))
+    assert len(records) == 1, records
+    return MissionRecord.load(records[0])
+
+
+def min_separation_flown(rec: MissionRecord) -> float:
+    """Closest approach of any two vehicles in the air, from telemetry (show frame), 10 Hz grid."""
+    plan = Plan.from_dict(rec.plan)
+    tracks = {sid: rec.track(sid) for sid in plan.sysids}
+    tracks = {sid: t for sid, t in tracks.items() if len(t) > 1}
+    t0 = max(t[0, 0] for t in tracks.values())
+    t1 = min(t[-1, 0] for t in tracks.values())
+    grid = np.arange(t0, t1, 0.1)
+    pos = {}
+    for sid, t in tracks.items():
+        enu = ned_to_enu(t[:, 1:4], plan.homes[plan.sysids.index(sid)])
+        pos[sid] = np.stack([np.interp(grid, t[:, 0], enu[:, k]) for k in range(3)], axis=1)
+    best = np.inf
+    for a, b in itertools.combinations(pos, 2):
+        airborne = (pos[a][:, 2] > 0.5) | (pos[b][:, 2] > 0.5)
+        if airborne.any():
+            best = min(best, float(np.linalg.norm(pos[a] - pos[b], axis=1)[airborne].min()))
+    return best
+
+
+def last_value(rec: MissionRecord, field: str, sysid: int) -> Any:
+    rows = rec.telemetry.get(field, {}).get(sysid, [])
+    return rows[-1][1] if rows else None
+
+
+def ever(rec: MissionRecord, field: str, sysid: int, value: Any) -> bool:
+    return any(r[1] == value for r in rec.telemetry.get(field, {}).get(sysid, []))

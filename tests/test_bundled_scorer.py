@@ -1,0 +1,81 @@
+"""The shipped shape CLIP loads offline through the same scorer interface as open_clip models."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+import torch
+
+from clipswarm_gcs.formation.render import Drawer
+from clipswarm_gcs.formation.scorers import Scorer, make_scorer
+from clipswarm_gcs.formation.scorers.bundled import (CONFIG_PATH, SCORER_ID, WEIGHTS_PATH, knows, load_bundled,
+                                                     out_of_vocabulary_note, rival_captions, shape_in)
+from clipswarm_gcs.formation.scorers.openclip import ClipScorer
+from clipswarm_gcs.formation.training_data import CLASSES
+
+
+@pytest.fixture(scope="module")
+def scorer():
+    return load_bundled("fp32", "cpu")
+
+
+def test_checkpoint_ships_small_inside_the_package():
+    assert WEIGHTS_PATH.is_file() and CONFIG_PATH.is_file()
+    assert WEIGHTS_PATH.stat().st_size <= 20 * 2**20
+
+
+def test_loads_offline_as_an_open_clip_model_behind_the_scorer_protocol(scorer, monkeypatch):
+    import open_clip
+
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    assert isinstance(scorer, Scorer) and isinstance(scorer, ClipScorer)
+    assert isinstance(scorer.model, open_clip.model.CLIP)
+    assert scorer.id == SCORER_ID and scorer.image_size == 96
+    default = make_scorer(None, "fp32", "cpu")  # what the search uses when --clip is not given
+    assert default.id == SCORER_ID
+    images = Drawer(scorer.image_size).draw(np.random.default_rng(0).uniform(0, 100, (3, 20, 2))).images
+    scorer.set_prompt("a square")
+    scores = scorer.score(images)
+    assert scores.shape == (3,) and np.isfinite(scores).all()
+
+
+def test_training_preprocessing_is_the_scorers(scorer):
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "scripts" / "train_shape_clip.py"
+    spec = importlib.util.spec_from_file_location("train_shape_clip", path)
+    train = importlib.util.module_from_spec(spec)
+    sys.modules["train_shape_clip"] = train
+    spec.loader.exec_module(train)
+    images = Drawer(96, "alpha").draw(np.random.default_rng(1).uniform(0, 100, (2, 30, 2))).images.copy()
+    torch.testing.assert_close(train.to_input(torch.from_numpy(images)), scorer.prepare(images), atol=1e-5, rtol=0)
+
+
+def test_prompt_vocabulary_check():
+    assert shape_in("the contour of a drop") == "drop"
+    assert shape_in("an upside-down triangle") == "inverted triangle"  # the longer phrase wins
+    assert shape_in("a five-pointed star please") == "star"
+    assert knows("A Diamond") and not knows("a giraffe")
+    assert out_of_vocabulary_note("a diamond") is None
+    note = out_of_vocabulary_note("a giraffe")
+    assert "\n" not in note and "--clip" in note
+
+
+def test_rivals_keep_the_prompts_wording():
+    rivals = rival_captions("the contour of a drop")
+    assert len(rivals) == len(CLASSES) - 1
+    assert "the contour of a circle" in rivals and "the contour of a irregular blob" in rivals
+    assert not any("drop" in r for r in rivals)
+    assert rival_captions("a giraffe") == []
+
+
+def test_unknown_prompt_still_scores_and_says_so_once(scorer, caplog):
+    images = Drawer(scorer.image_size).draw(np.random.default_rng(2).uniform(0, 100, (2, 20, 2))).images
+    with caplog.at_level(logging.WARNING):
+        scorer.set_prompt("a giraffe")
+    assert len(caplog.records) == 1 and "--clip" in caplog.records[0].getMessage()
+    assert np.isfinite(scorer.score(images)).all()

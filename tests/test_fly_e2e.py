@@ -1,0 +1,137 @@
+"""`fly "a diamond"` end to end: bundled scorer, real MAVSDK, the fake fleet over UDP loopback, replay."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+from fly_support import ever, last_value, min_separation_flown, only_record, run_cli, write_fleet
+
+from clipswarm_gcs.mission.record import RECORD_NAME, MissionRecord
+from clipswarm_gcs.mission.replay import tracking_errors
+from clipswarm_gcs.planning.types import Plan
+
+SEARCH = ["--iterations", "2", "--population", "60"]
+SHOW_SIZE = 10.0  # metres; the search keeps its points far enough apart (min_separation 2 m) for this size
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory):
+    """One flight of five fake vehicles, shared by the tests below."""
+    tmp = tmp_path_factory.mktemp("e2e")
+    fleet = write_fleet(tmp / "fleet.yaml", 5, size=SHOW_SIZE)
+    missions = tmp / "missions"
+    result = run_cli("fly", "a diamond", "--fleet", str(fleet), *SEARCH, "--seed", "0", "--missions",
+                     str(missions), "--no-live")
+    return result, fleet, missions, tmp
+
+
+def test_flies_the_diamond_and_lands_everyone(flown):
+    result, fleet, missions, _ = flown
+    assert result.returncode == 0, result.stderr[-3000:]
+    rec = only_record(missions)
+    assert rec.complete and rec.end["outcome"] == "completed"
+    plan = Plan.from_dict(rec.plan)
+    assert plan.formations[0]["prompt"] == "a diamond"
+    assert rec.header["meta"]["prompt"] == "a diamond"
+    assert int(plan.active.sum()) == 5
+    errors = {e.sysid: e for e in tracking_errors(rec)}
+    assert sorted(errors) == [1, 2, 3, 4, 5]
+    for e in errors.values():  # in formation: within 0.5 m of its target at the end of the hold
+        assert e.hold_end_m < 0.5, e
+        assert e.max_m < 1.5, e
+    for sid in range(1, 6):
+        assert ever(rec, "armed", sid, True)
+        assert last_value(rec, "armed", sid) is False
+        assert last_value(rec, "landed", sid) == "ON_GROUND"
+    assert rec.end["summary"]["landed"] == [1, 2, 3, 4, 5] and rec.end["summary"]["unaccounted"] == []
+    assert min_separation_flown(rec) > 1.5  # the plan keeps 2 m; tracking errors eat a little of it
+    assert "bundled:shape-clip" in result.stderr
+    assert (rec.path.parent / "plan.json").is_file() and (rec.path.parent / "skybrush.zip").is_file()
+
+
+def test_record_is_complete(flown):
+    _, fleet, missions, _ = flown
+    rec = only_record(missions)
+    assert rec.fleet["text"] == fleet.read_text()
+    assert rec.fleet["config"]["vehicles"][0]["sysid"] == 1
+    assert json.loads(json.dumps(rec.plan)) == rec.plan
+    for sid in range(1, 6):
+        sp = rec.setpoints[sid]
+        assert len(sp) > 100
+        # one setpoint stream at 20 Hz: the median gap is the period
+        gaps = sp[1:, 0] - sp[:-1, 0]
+        assert abs(sorted(gaps)[len(gaps) // 2] - 0.05) < 0.01
+        assert len(rec.track(sid)) > len(sp)  # telemetry at 30 Hz
+        assert rec.telemetry["battery"][sid] and rec.telemetry["mode"][sid]
+    whats = [e["what"] for e in rec.events]
+    for what in ("connected", "preflight", "phase", "command"):
+        assert what in whats
+    phases = [e["detail"]["phase"] for e in rec.events if e["what"] == "phase"]
+    assert phases[:3] == ["arming", "takeoff", "offboard"] and "hold" in phases and phases[-1] == "landing"
+
+
+def test_replay_reports_the_tracking_errors_and_draws(flown):
+    _, _, missions, tmp = flown
+    rec = only_record(missions)
+    gif = tmp / "formation.gif"
+    result = run_cli("replay", str(rec.path.parent), "--animate", str(gif), "--fps", "4")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "tracking error" in result.stderr and "outcome completed" in result.stderr
+    for e in tracking_errors(rec):
+        assert f"{e.mean_m:.3f}" in result.stderr and f"{e.max_m:.3f}" in result.stderr
+    assert (rec.path.parent / "replay" / "tracks.png").stat().st_size > 10_000
+    assert (rec.path.parent / "replay" / "errors.png").stat().st_size > 10_000
+    assert gif.read_bytes()[:6] == b"GIF89a"
+
+
+def test_record_cut_mid_file_replays_up_to_the_cut(flown):
+    _, _, missions, tmp = flown
+    full = only_record(missions)
+    data = full.path.read_bytes()
+    cut_dir = tmp / "cut"
+    cut_dir.mkdir()
+    (cut_dir / RECORD_NAME).write_bytes(data[: int(len(data) * 0.6)])  # mid-line, mid-flight
+    cut = MissionRecord.load(cut_dir)
+    assert cut.truncated and cut.end is None and cut.plan == full.plan
+    assert 0 < sum(map(len, cut.setpoints.values())) < sum(map(len, full.setpoints.values()))
+    result = run_cli("replay", str(cut_dir))
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "cut off" in result.stderr and "tracking error" in result.stderr
+    for e in tracking_errors(cut):
+        assert math.isfinite(e.mean_m) and f"{e.max_m:.3f}" in result.stderr
+
+
+def test_replay_fly_flies_the_recorded_setpoints_again(flown):
+    _, fleet, missions, tmp = flown
+    rec = only_record(missions)
+    again = tmp / "again"
+    result = run_cli("replay", str(rec.path.parent), "--fly", "--fleet", str(fleet), "--missions", str(again),
+                     "--no-live")
+    assert result.returncode == 0, result.stderr[-3000:]
+    second = only_record(again)
+    assert second.end["outcome"] == "completed"
+    assert second.header["meta"]["replay_of"] == str(rec.path)
+    first_errors = {e.sysid: e for e in tracking_errors(rec)}
+    for e in tracking_errors(second):
+        assert e.max_m < 1.5 and e.sysid in first_errors
+    # the same path in the show frame: the re-flown setpoints span the same plan times
+    sp1, sp2 = rec.setpoints[1], second.setpoints[1]
+    assert abs((sp2[-1, 0] - sp2[0, 0]) - (sp1[-1, 0] - sp1[0, 0])) < 2.0
+
+
+def test_dry_run_plans_and_exports_without_connecting(tmp_path):
+    fleet = write_fleet(tmp_path / "fleet.yaml", 5, sitl=False)  # nothing listens on its ports
+    formation = tmp_path / "f.json"
+    from fly_support import diamond_file
+
+    diamond_file(formation)
+    missions = tmp_path / "missions"
+    result = run_cli("fly", "a diamond", "--fleet", str(fleet), "--formation", str(formation), "--dry-run",
+                     "--missions", str(missions))
+    assert result.returncode == 0, result.stderr[-3000:]
+    (run,) = missions.iterdir()
+    assert {p.name for p in run.iterdir()} == {"formation.json", "plan.json", "skybrush.zip", "plan.png"}
+    assert Plan.load(run / "plan.json").safety.ok
+    assert "nothing connected" in result.stderr

@@ -1,0 +1,76 @@
+"""The plan as the manager streams it: plan clock, hover points, NED setpoints, stretches to skip."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from clipswarm_gcs.fleet.config import FleetConfig
+from clipswarm_gcs.fleet.manager import check_flyable
+from clipswarm_gcs.fleet.stream import PlanClock, PlanPath
+from clipswarm_gcs.errors import UserError
+from clipswarm_gcs.formation.types import Formation
+from clipswarm_gcs.planning.frames import enu_to_ned
+from clipswarm_gcs.planning.planner import plan_show
+
+
+@pytest.fixture(scope="module")
+def path():
+    fleet = FleetConfig.from_dict({
+        "sitl": {"count": 6, "spacing": 4.0},
+        "show": {"origin": {"lat": 47.4, "lon": 8.5, "alt": 400}, "plane": "vertical", "center": [0, 8],
+                 "altitude": 7, "size": 8, "hold": 3, "layer_spacing": 2.5},
+        "limits": {"min_separation": 2, "max_speed_xy": 4, "max_speed_up": 3, "max_speed_down": 3,
+                   "max_acceleration": 3, "min_altitude": 2.5}})
+    diamond = Formation(positions=np.array([(50, 90), (10, 50), (50, 10), (90, 50), (50, 50)], float),
+                        prompt="a diamond", score=1.0)
+    return PlanPath(plan_show(fleet, [diamond]))  # 6 vehicles, 5 fly
+
+
+def test_plan_clock_runs_freezes_and_runs_back():
+    c = PlanClock(2.0)
+    assert c(100.0) == (2.0, 0.0)
+    c.run(10.0, 2.0, 1.0, stop_at=5.0)
+    assert c(11.5) == (3.5, 1.0) and not c.reached(11.5)
+    assert c(20.0) == (5.0, 0.0) and c.reached(20.0)
+    c.run(20.0, 5.0, 1.0, stop_at=9.0)
+    assert c.freeze(21.0) == 6.0 and c(30.0) == (6.0, 0.0)
+    c.run(30.0, 6.0, -1.0, stop_at=4.0)
+    assert c(31.0) == (5.0, -1.0)
+    assert c(40.0) == (4.0, 0.0)
+
+
+def test_path_flies_from_the_first_hover_to_the_last(path):
+    plan = path.plan
+    assert path.sysids == [s for s, a in zip(plan.sysids, plan.active) if a] and len(path.sysids) == 5
+    phases = {p.name: p for p in plan.phases}
+    assert path.start == phases["takeoff"].t_end and path.end == phases["land"].t_start
+    rows = [plan.sysids.index(s) for s in path.sysids]
+    pos, vel = path.ned_state(path.start)
+    assert pos.shape == (5, 3) and np.allclose(vel, 0.0, atol=1e-6)
+    # straight above home: NED north/east 0, and up by the take-off altitude
+    assert np.allclose(pos[:, :2], 0.0, atol=1e-6)
+    np.testing.assert_allclose(-pos[:, 2], path.takeoff_altitudes, atol=1e-6)
+    assert (path.takeoff_altitudes >= plan.limits["min_altitude"]).all()
+    t = phases["hold"].t_start + 1.0
+    expected = enu_to_ned(plan.state_at(t)[0], plan.homes)[rows]
+    np.testing.assert_allclose(path.ned_state(t)[0], expected)
+    assert path.origins[plan.sysids[0]].tolist() == plan.homes[0].tolist()
+
+
+def test_still_until_skips_the_hold_only(path):
+    phases = {p.name: p for p in path.plan.phases}
+    hold = phases["hold"]
+    assert path.still_until(hold.t_end - 0.3) == pytest.approx(hold.t_start)
+    mid_transit = (phases["transit"].t_start + phases["transit"].t_end) / 2
+    assert path.still_until(mid_transit) == mid_transit
+    assert path.still_until(path.start) == path.start
+
+
+def test_check_flyable_allows_one_port_for_many_sysids():
+    shared = FleetConfig.from_dict({"sitl": {"count": 3, "single_port": True}})
+    check_flyable(shared)  # PX4's layout past 10 instances: one URL, sysids tell them apart
+    with pytest.raises(UserError, match="both have sysid 2"):
+        check_flyable(FleetConfig.from_dict({"vehicles": [
+            {"name": "a", "url": "udpin://127.0.0.1:14540", "sysid": 2, "home": {"east": 0, "north": 0}},
+            {"name": "b", "url": "udpin://127.0.0.1:14541", "sysid": 2, "home": {"east": 5, "north": 0}}]}))

@@ -1,0 +1,169 @@
+"""The open_clip scorer on a tiny real open_clip model with random weights (no download, builds in ~0.05 s)."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+import open_clip
+import pytest
+import torch
+from PIL import Image
+from safetensors.torch import save_file
+
+from clipswarm_gcs.cli import app
+from clipswarm_gcs.errors import UserError
+from clipswarm_gcs.formation.render import Drawer
+from clipswarm_gcs.formation.scorers import Scorer, make_scorer
+from clipswarm_gcs.formation.scorers.iou import IouScorer
+from clipswarm_gcs.formation.scorers.openclip import ClipScorer, ImageNorm
+from clipswarm_gcs.formation.search import SearchParams, search
+from clipswarm_gcs.formation.types import Formation
+
+TINY = "clipswarm-test-tiny"
+TINY_CFG = {
+    "embed_dim": 32,
+    "vision_cfg": {"image_size": 64, "layers": 2, "width": 64, "patch_size": 16, "head_width": 32},
+    "text_cfg": {"context_length": 77, "vocab_size": 49408, "width": 32, "heads": 2, "layers": 2},
+}
+SMALL = SearchParams(robots=12, iterations=2, population=64, best=4, sampled=16, interior=2, random=16,
+                     batch_size=32)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory: pytest.TempPathFactory) -> tuple[torch.nn.Module, object]:
+    """A registered tiny open_clip config, its model (seeded random weights) and its eval preprocess."""
+    cfg_dir = tmp_path_factory.mktemp("open_clip_cfg")
+    (cfg_dir / f"{TINY}.json").write_text(json.dumps(TINY_CFG))
+    open_clip.add_model_config(cfg_dir)
+    torch.manual_seed(0)
+    model, _, preprocess = open_clip.create_model_and_transforms(TINY, pretrained=None)
+    return model, preprocess
+
+
+def _scorer(model: torch.nn.Module, precision: str = "fp32") -> ClipScorer:
+    return ClipScorer(model, open_clip.get_tokenizer(TINY), ImageNorm.from_model(model), device="cpu",
+                      precision=precision, id=f"{TINY}:random")
+
+
+def _drawings(size: int, n: int = 12, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return Drawer(size, "hull").draw(rng.uniform(0, 100, (n, 25, 2))).images.copy()
+
+
+def test_fast_preprocessing_equals_open_clip_preprocess(tiny):
+    model, preprocess = tiny
+    scorer = _scorer(model)
+    images = _drawings(scorer.image_size)
+    reference = torch.stack([preprocess(Image.fromarray(im)) for im in images])
+    fast = scorer.prepare(images)
+    assert fast.shape == reference.shape == (len(images), 3, 64, 64)
+    diff = (fast - reference).abs().max().item()
+    print(f"max |fast - open_clip preprocess| = {diff:.2e}")
+    assert diff <= 1e-5
+
+
+def test_drawings_of_another_size_are_resized_like_preprocess(tiny):
+    model, preprocess = tiny
+    scorer = _scorer(model)
+    images = _drawings(96)
+    reference = torch.stack([preprocess(Image.fromarray(im)) for im in images])
+    fast = scorer.prepare(images)
+    assert fast.shape == reference.shape
+    assert (fast - reference).abs().mean().item() < 0.01  # torch's bicubic is not PIL's, bit for bit
+
+
+def test_batched_scores_equal_one_by_one_scores(tiny):
+    scorer = _scorer(tiny[0])
+    scorer.set_prompt("a diamond")
+    images = _drawings(scorer.image_size)
+    batched = scorer.score(images)
+    single = np.concatenate([scorer.score(images[i:i + 1]) for i in range(len(images))])
+    assert batched.shape == (len(images),)
+    np.testing.assert_allclose(batched, single, atol=1e-5)
+    assert np.ptp(batched) > 0  # different drawings, different scores
+
+
+def test_bf16_autocast_scores_close_to_fp32(tiny):
+    images = _drawings(64)
+    scores = {}
+    for precision in ("fp32", "bf16"):
+        scorer = _scorer(tiny[0], precision)
+        scorer.set_prompt("a diamond")
+        scores[precision] = scorer.score(images)
+    np.testing.assert_allclose(scores["bf16"], scores["fp32"], atol=0.01)
+
+
+def test_scorers_implement_the_protocol(tiny):
+    assert isinstance(_scorer(tiny[0]), Scorer) and isinstance(IouScorer(), Scorer)
+
+
+def test_auto_precision_resolves_to_fp32_or_bf16(tiny):
+    assert _scorer(tiny[0], "fp32").precision == "fp32" and _scorer(tiny[0], "bf16").precision == "bf16"
+    assert _scorer(tiny[0], "auto").precision in ("fp32", "bf16")
+
+
+def test_scores_are_cosine_similarities_with_the_prompt(tiny):
+    model = tiny[0]
+    scorer = _scorer(model)
+    scorer.set_prompt("a circle")
+    images = _drawings(64, n=4)
+    with torch.no_grad():
+        img = model.encode_image(scorer.prepare(images))
+        txt = model.encode_text(open_clip.get_tokenizer(TINY)(["a circle"]))
+    expected = torch.nn.functional.cosine_similarity(img, txt).numpy()
+    np.testing.assert_allclose(scorer.score(images), expected, atol=1e-5)
+
+
+def test_search_embeds_the_text_once_and_is_deterministic(tiny):
+    scorer = _scorer(tiny[0])
+    calls = []
+    encode_text = scorer.model.encode_text
+    scorer.model.encode_text = lambda tokens: (calls.append(len(tokens)), encode_text(tokens))[1]
+    runs = [search("a diamond", scorer, SMALL, seed=3) for _ in range(2)]
+    assert calls == [1, 1]  # one prompt, once per run
+    np.testing.assert_array_equal(runs[0].positions, runs[1].positions)
+    assert runs[0].history == runs[1].history and len(runs[0].history) == SMALL.iterations
+    assert runs[0].scorer == f"{TINY}:random"
+
+
+def test_local_checkpoint_loads_through_make_scorer(tiny, tmp_path):
+    model = tiny[0]
+    images = _drawings(64)
+    reference = _scorer(model)
+    reference.set_prompt("a star")
+    expected = reference.score(images)
+    state = {k: v.contiguous() for k, v in model.state_dict().items()}
+    save_file(state, tmp_path / "tiny.safetensors")
+    torch.save(state, tmp_path / "tiny.pt")
+    for name in ("tiny.safetensors", "tiny.pt"):
+        scorer = make_scorer(f"{TINY}:{tmp_path / name}", precision="fp32", device="cpu")
+        assert scorer.id == f"{TINY}:{tmp_path / name}" and scorer.image_size == 64
+        scorer.set_prompt("a star")
+        np.testing.assert_allclose(scorer.score(images), expected, atol=1e-6)
+
+
+def test_checkpoint_of_another_model_is_a_user_error(tiny, tmp_path):
+    torch.save({"not": torch.zeros(3)}, tmp_path / "other.pt")
+    with pytest.raises(UserError, match="does not load into open_clip model"):
+        make_scorer(f"{TINY}:{tmp_path / 'other.pt'}", precision="fp32", device="cpu")
+
+
+def test_formation_command_with_a_local_checkpoint(tiny, tmp_path, monkeypatch, capsys):
+    weights = tmp_path / "tiny.safetensors"
+    save_file({k: v.contiguous() for k, v in tiny[0].state_dict().items()}, weights)
+    out = tmp_path / "run"
+    monkeypatch.setattr(sys, "argv", [
+        "clipswarm-gcs", "formation", "a diamond", "--clip", f"{TINY}:{weights}", "--precision", "fp32",
+        "--robots", "12", "--iterations", "6", "--population", "64", "--best", "4", "--sampled", "16",
+        "--interior", "2", "--random", "16", "--seed", "5", "--out", str(out)])
+    with pytest.raises(SystemExit) as done:
+        app()
+    assert done.value.code == 0, capsys.readouterr().err
+    result = Formation.load(out / "formation.json")
+    assert result.prompt == "a diamond" and result.seed == 5 and result.scorer == f"{TINY}:{weights}"
+    assert result.positions.shape == (12, 2) and len(result.history) == 6
+    assert result.params["population"] == 64 and result.params["precision"] == "fp32"
+    assert result.score == pytest.approx(max(result.history))
+    assert sorted(p.name for p in out.glob("*.png")) == ["best_0001.png", "best_0006.png", "similarity.png"]

@@ -1,0 +1,172 @@
+"""Algorithm 1: parameters, the population each step makes, and convergence on a scorer with a known optimum."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import cv2
+import numpy as np
+import pytest
+
+from clipswarm_gcs.errors import UserError
+from clipswarm_gcs.formation.render import Drawer, region_outline
+from clipswarm_gcs.formation.scorers.iou import IouScorer
+from clipswarm_gcs.formation.search import (SearchParams, initial_population, next_population, onto_contour,
+                                            search, selection_probabilities, spread, warm_start_formations)
+from clipswarm_gcs.formation.shapes import PREDEFINED, SHAPES, mask_iou, normalize_polygon, polygon_mask
+from clipswarm_gcs.formation.types import CANVAS
+
+QUARTER = SearchParams(robots=20, iterations=30, population=400, best=10, sampled=62, interior=5, random=58,
+                       warm_start=False)
+"""Table 1 at a quarter of its population (alter_best still makes 22 per best formation), from a random start."""
+
+
+def hull_iou(positions: np.ndarray, shape: str) -> float:
+    """IoU of a formation's convex hull with a vocabulary outline, both centred and scaled to area 1."""
+    hull = cv2.convexHull(positions.astype(np.float32)).reshape(-1, 2).astype(float)
+    return mask_iou(polygon_mask(normalize_polygon(hull)), polygon_mask(SHAPES[shape].polygon))
+
+
+def test_defaults_are_table_1():
+    p = SearchParams()
+    assert (p.robots, p.lim, p.best, p.sampled, p.interior, p.random, p.population, p.iterations) == \
+        (70, 2.0, 40, 250, 5, 230, 1600, 50)
+    assert p.sizes() == {"best": 40, "altered": 880, "interior": 200, "sampled": 250, "random": 230}
+    assert p.altered == 22 * p.best and sum(p.sizes().values()) == p.population
+
+
+@pytest.mark.parametrize("bad, message", [
+    (dict(robots=2), "robots must be at least 3"),
+    (dict(population=700), "use a population of at least 760"),
+    (dict(contour="star"), "contour must be one of hull, alpha"),
+    (dict(lim=0), "lim must be positive"),
+    (dict(iterations=0), "iterations must be at least 1"),
+    (dict(sampled=-1), "must not be negative"),
+])
+def test_bad_parameters_are_user_errors(bad, message):
+    with pytest.raises(UserError, match=message):
+        SearchParams(**bad)
+
+
+def test_first_population_is_uniform_plus_the_warm_start():
+    rng = np.random.default_rng(0)
+    pop = initial_population(rng, SearchParams())
+    assert pop.shape == (1600, 70, 2) and pop.min() >= 0 and pop.max() <= CANVAS
+    warm = warm_start_formations(np.random.default_rng(0), 70)
+    assert len(warm) == 40
+    # each predefined formation comes first as is: its hull is that shape
+    for i, name in enumerate(PREDEFINED):
+        assert hull_iou(pop[8 * i], name) > 0.95, name
+    # the rest is uniform over the canvas
+    rest = pop[len(warm):]
+    assert abs(rest.mean() - CANVAS / 2) < 1 and rest.min() < 1 and rest.max() > CANVAS - 1
+
+
+@pytest.mark.parametrize("contour", ["hull", "alpha"])
+def test_each_step_makes_its_part_of_the_population(contour):
+    params = SearchParams(contour=contour)
+    rng = np.random.default_rng(1)
+    pop = initial_population(rng, params)
+    scores = rng.uniform(0.2, 0.35, len(pop))
+    drawer = Drawer(64, contour)
+    on_contour = np.concatenate([drawer.draw(pop[i:i + 200]).on_contour for i in range(0, len(pop), 200)])
+    top = np.argsort(-scores)[: params.best]
+    parts = next_population(rng, params, pop, scores, on_contour, top, drawer)
+
+    assert list(parts) == ["best", "altered", "interior", "sampled", "random"]
+    assert {k: len(v) for k, v in parts.items()} == params.sizes()
+    assert sum(len(v) for v in parts.values()) == params.population
+    for part in parts.values():
+        assert part.shape[1:] == (70, 2) and part.min() >= 0 and part.max() <= CANVAS
+
+    bf, bf_on = pop[top], on_contour[top]
+    np.testing.assert_array_equal(parts["best"], bf)  # step 7
+    altered = parts["altered"]  # step 8: first onto the contour, then one robot moved
+    assert np.any(altered[: params.best] != bf)
+    for j in range(params.best):
+        moved = np.any(altered[j] != bf[j], axis=1)
+        assert not moved[bf_on[j]].any()  # contour robots stay
+        outlines = region_outline(drawer.to_pixels(bf[j]), drawer.size, contour)[1]
+        for px in drawer.to_pixels(altered[j][moved]):
+            gap = min(abs(cv2.pointPolygonTest(o.astype(np.float32) / 16, px.tolist(), True)) for o in outlines)
+            assert gap < 0.05, "a robot moved onto the contour lies on the drawn outline"
+    for j in range(params.best, params.altered):
+        delta = altered[j] - bf[j % params.best]
+        assert np.count_nonzero(np.any(delta != 0, axis=1)) <= 1 and np.abs(delta).max() <= params.lim
+    interior = parts["interior"].reshape(params.best, params.interior, 70, 2)  # step 9
+    delta = interior - bf[:, None]
+    assert not np.any(delta[np.broadcast_to(bf_on[:, None], delta.shape[:3])])
+    assert np.abs(delta).max() <= params.lim and np.any(delta != 0)
+
+
+def test_sampling_favours_high_scores():
+    scores = np.array([0.20, 0.25, 0.30, 0.35])
+    p = selection_probabilities(scores)
+    assert p.sum() == pytest.approx(1) and p[0] == 0 and np.all(np.diff(p) > 0)
+    assert p[3] / p[1] == pytest.approx(3)  # proportional to the score above the lowest
+    np.testing.assert_allclose(selection_probabilities(np.full(3, 0.3)), 1 / 3)
+
+
+def test_onto_contour_moves_interior_robots_onto_the_hull():
+    drawer = Drawer(224, "hull")
+    square = np.array([[10, 10], [90, 10], [90, 90], [10, 90]], float)
+    inside = np.array([[50, 20], [80, 50], [45, 55]], float)
+    pos = np.vstack([square, inside])
+    on = np.array([True] * 4 + [False] * 3)
+    moved = onto_contour(pos, on, drawer)
+    np.testing.assert_array_equal(moved[:4], square)
+    np.testing.assert_allclose(moved[4:], [[50, 10], [90, 50], [10, 55]], atol=0.3)
+
+
+@pytest.mark.parametrize("shape", ["square", "triangle"])
+def test_search_finds_the_known_optimum_from_a_random_start(shape):
+    found = search(f"a {shape}", IouScorer(), QUARTER, seed=0)
+    iou = hull_iou(found.positions, shape)
+    history = " ".join(f"{h:.3f}" for h in found.history[::5])
+    print(f"\n{shape}: m=20, 30 iterations, n=400, random start: hull IoU {iou:.3f} "
+          f"(scorer {found.score:.3f}); best every 5 iterations: {history}")
+    assert iou >= 0.9
+    assert found.history[-1] > found.history[0] and found.score == max(found.history)
+    assert found.scorer == f"iou:{shape}" and found.positions.shape == (20, 2)
+
+
+def _spacing(formations: np.ndarray) -> np.ndarray:
+    """Closest pair of each formation over its span."""
+    d = np.linalg.norm(formations[:, :, None] - formations[:, None], axis=-1)
+    d[:, np.eye(formations.shape[1], dtype=bool)] = np.inf
+    return d.min(axis=(1, 2)) / np.ptp(formations, axis=1).max(axis=1)
+
+
+def test_spread_keeps_robots_apart_and_is_deterministic():
+    rng = np.random.default_rng(3)
+    formations = rng.uniform(0, CANVAS, (200, 8, 2))
+    formations[:, 1] = formations[:, 0]  # coincident robots must separate too
+    assert (_spacing(formations) == 0).all()
+    again = formations.copy()
+    spread(formations, 0.12)
+    spread(again, 0.12)
+    print(f"\nspread: smallest spacing after {_spacing(formations).min():.4f} (asked 0.12)")
+    assert _spacing(formations).min() >= 0.12 * 0.999
+    np.testing.assert_array_equal(formations, again)
+    assert formations.min() >= 0 and formations.max() <= CANVAS
+
+
+def test_search_with_spacing_returns_a_spaced_formation():
+    params = replace(QUARTER, robots=8, iterations=4, spacing=0.12)
+    found = search("a square", IouScorer(), params, seed=1)
+    assert _spacing(found.positions[None])[0] >= 0.12 * 0.999
+    assert found.params["spacing"] == 0.12
+
+
+def test_same_seed_same_result_other_seed_other_result():
+    params = replace(QUARTER, iterations=3, contour="alpha")
+    a, b, c = (search("a star", IouScorer(), params, seed=s) for s in (7, 7, 8))
+    np.testing.assert_array_equal(a.positions, b.positions)
+    assert a.history == b.history
+    assert not np.array_equal(a.positions, c.positions)
+    assert a.params["contour"] == "alpha" and a.seed == 7
+
+
+def test_empty_prompt_is_a_user_error():
+    with pytest.raises(UserError, match="prompt is empty"):
+        search("  ", IouScorer(), QUARTER)

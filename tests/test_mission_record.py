@@ -1,0 +1,114 @@
+"""The mission record: written as it happens, read back whole or up to a cut."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+from clipswarm_gcs.errors import UserError
+from clipswarm_gcs.mission.record import RECORD_NAME, MissionRecord, MissionWriter, new_mission_dir
+
+
+class StepClock:
+    """A clock the test moves by hand."""
+
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _write_small_record(path, clock: StepClock, close: bool = True) -> MissionWriter:
+    w = MissionWriter(path, meta={"prompt": "a diamond"}, clock=clock, flush_interval=3600)
+    w.fleet("fleet.yaml", "vehicles: []\n", {"vehicles": []})
+    w.plan({"format": "test-plan", "duration": 2.0})
+    for k in range(10):
+        clock.t = 100.0 + 0.05 * k
+        for sysid in (1, 2):
+            w.setpoints([w.now()], [sysid], [0.05 * k], [(1.0 * k, 2.0, -5.0)], [(0.5, 0.0, 0.0)])
+            w.sample("ned", sysid, 1.0 * k + 0.1, 2.0, -5.0, 0.5, 0.0, 0.0)
+        if k == 4:
+            w.event("off_track", sysid=2, error_m=3.2)
+        w.flush()
+    if close:
+        w.close("completed", vehicles=2)
+    return w
+
+
+def test_record_round_trip(tmp_path):
+    path = tmp_path / RECORD_NAME
+    _write_small_record(path, StepClock())
+    rec = MissionRecord.load(tmp_path)  # the folder names the record too
+    assert rec.complete and not rec.truncated
+    assert rec.header["meta"]["prompt"] == "a diamond"
+    assert rec.plan == {"format": "test-plan", "duration": 2.0}
+    assert rec.fleet["text"] == "vehicles: []\n"
+    assert rec.sysids == [1, 2]
+    sp = rec.setpoints[2]
+    assert sp.shape == (10, 8)
+    np.testing.assert_allclose(sp[:, 0], 0.05 * np.arange(10), atol=1e-4)
+    np.testing.assert_allclose(sp[:, 2], np.arange(10.0))
+    track = rec.track(1)
+    assert track.shape == (10, 4)
+    assert track[3, 1] == pytest.approx(3.1)
+    assert rec.events_of("off_track")[0]["sysid"] == 2
+    assert rec.end["outcome"] == "completed"
+
+
+def test_record_cut_mid_line_reads_up_to_the_cut(tmp_path):
+    path = tmp_path / RECORD_NAME
+    _write_small_record(path, StepClock())
+    data = path.read_bytes()
+    lines = data.split(b"\n")
+    # Cut in the middle of the 6th setpoint chunk (header, fleet, plan, then chunks).
+    keep = b"\n".join(lines[:8]) + b"\n" + lines[8][: len(lines[8]) // 2]
+    path.write_bytes(keep)
+    rec = MissionRecord.load(path)
+    assert rec.truncated and not rec.complete and rec.end is None
+    assert rec.notes and "cut off" in rec.notes[0]
+    # Each flush wrote a setpoint line then a telemetry line; the cut fell in the 3rd telemetry line.
+    assert len(rec.setpoints[1]) == 3
+    assert len(rec.track(1)) == 2
+
+
+def test_record_damaged_in_the_middle_is_an_error(tmp_path):
+    path = tmp_path / RECORD_NAME
+    _write_small_record(path, StepClock())
+    lines = path.read_text().split("\n")
+    lines[5] = lines[5][:10]
+    path.write_text("\n".join(lines))
+    with pytest.raises(UserError, match="damaged at line 6"):
+        MissionRecord.load(path)
+
+
+def test_record_without_close_was_flushed_by_the_background_thread(tmp_path):
+    path = tmp_path / RECORD_NAME
+    w = MissionWriter(path, flush_interval=0.05)
+    w.setpoints([w.now()], [7], [0.0], [(0.0, 0.0, -1.0)], [(0.0, 0.0, 0.0)])
+    deadline = time.monotonic() + 5
+    while b'"k":"sp"' not in path.read_bytes() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    # Read while the writer is still open, as after a crash.
+    rec = MissionRecord.load(path)
+    assert rec.setpoints[7].shape == (1, 8) and rec.end is None
+    w.close("completed")
+    assert json.loads(path.read_text().splitlines()[-1])["k"] == "end"
+
+
+def test_not_a_record(tmp_path):
+    bad = tmp_path / "x.jsonl"
+    bad.write_text('{"k": "something else"}\n')
+    with pytest.raises(UserError, match="not a clipswarm-gcs mission record"):
+        MissionRecord.load(bad)
+    with pytest.raises(UserError, match="no mission record"):
+        MissionRecord.load(tmp_path / "missing")
+
+
+def test_new_mission_dir_is_fresh(tmp_path):
+    a = new_mission_dir(tmp_path, "A diamond!", wall_clock=lambda: 0.0)
+    b = new_mission_dir(tmp_path, "A diamond!", wall_clock=lambda: 0.0)
+    assert a != b and a.name == "19700101-000000-a-diamond" and b.is_dir()

@@ -1,0 +1,121 @@
+"""Replay on a record made from a real plan, with known tracking errors put into its telemetry."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+
+from clipswarm_gcs.errors import UserError
+from clipswarm_gcs.fleet.config import FleetConfig
+from clipswarm_gcs.fleet.stream import PlanPath
+from clipswarm_gcs.formation.types import Formation
+from clipswarm_gcs.mission.record import RECORD_NAME, MissionRecord, MissionWriter
+from clipswarm_gcs.mission.replay import animate_record, plot_record, recorded_plan, tracking_errors
+from clipswarm_gcs.planning.planner import plan_show
+
+OFFSET = 0.25  # metres vehicle 1 flies north of its setpoint
+
+
+class StepClock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+@pytest.fixture(scope="module")
+def plan():
+    fleet = FleetConfig.from_dict({
+        "sitl": {"count": 4, "spacing": 4.0},
+        "show": {"origin": {"lat": 47.4, "lon": 8.5, "alt": 400}, "plane": "vertical", "center": [0, 8],
+                 "altitude": 7, "size": 8, "hold": 2},
+        "limits": {"min_separation": 2, "max_speed_xy": 4, "max_speed_up": 3, "max_acceleration": 3}})
+    f = Formation(positions=np.array([(50, 90), (10, 50), (50, 10), (90, 50)], float), prompt="a diamond", score=1)
+    return plan_show(fleet, [f])
+
+
+def write_record(path, plan, *, complete=True):
+    """What the manager writes: setpoints at 20 Hz from the plan, telemetry at 30 Hz (vehicle 1 off by OFFSET)."""
+    clock = StepClock()
+    w = MissionWriter(path, meta={"command": "fly", "prompt": "a diamond"}, clock=clock, flush_interval=3600)
+    w.fleet(None, "sitl: {count: 4}\n", plan.fleet)
+    w.plan(plan.to_dict())
+    p = PlanPath(plan)
+    t_sp = np.arange(p.start, p.end, 0.05)
+    t_tm = np.arange(p.start, p.end, 1 / 30)
+    k = 0
+    for t in np.union1d(t_sp, t_tm):
+        clock.t = 10.0 + t  # mission time: the plan started 10 s into the record
+        ned, vel = p.ned_state(t)
+        if np.isclose(t_sp, t).any():
+            w.setpoints([clock.t] * len(p.sysids), p.sysids, [t] * len(p.sysids), ned, vel)
+        for i, sid in enumerate(p.sysids):
+            if np.isclose(t_tm, t).any():
+                off = OFFSET if sid == 1 else 0.0
+                w.sample("ned", sid, ned[i, 0] + off, ned[i, 1], ned[i, 2], *vel[i])
+        k += 1
+        if k % 50 == 0:
+            w.flush()
+    if complete:
+        w.close("completed")
+    else:
+        w.flush()
+    return path
+
+
+@pytest.fixture(scope="module")
+def record(plan, tmp_path_factory):
+    path = tmp_path_factory.mktemp("rec") / RECORD_NAME
+    return MissionRecord.load(write_record(path, plan))
+
+
+def test_tracking_errors_are_what_was_put_in(record):
+    errors = {e.sysid: e for e in tracking_errors(record)}
+    assert sorted(errors) == [1, 2, 3, 4]
+    assert errors[1].mean_m == pytest.approx(OFFSET, abs=0.01) and errors[1].max_m == pytest.approx(OFFSET, abs=0.02)
+    assert errors[1].hold_end_m == pytest.approx(OFFSET, abs=1e-3)
+    for sid in (2, 3, 4):  # only the linear interpolation between 20 Hz setpoints
+        assert errors[sid].max_m < 0.02 and errors[sid].hold_end_m < 1e-3
+    assert errors[2].samples > 200
+
+
+def test_plots_and_gif(record, tmp_path):
+    files = plot_record(record, tmp_path / "plots")
+    assert [f.name for f in files] == ["tracks.png", "errors.png"]
+    assert all(f.read_bytes()[:4] == b"\x89PNG" for f in files)
+    gif = animate_record(record, tmp_path / "show.gif", fps=2.0, speed=4.0)
+    assert gif.read_bytes()[:6] == b"GIF89a"
+    with pytest.raises(UserError, match=r"\.gif or \.mp4"):
+        animate_record(record, tmp_path / "show.avi")
+
+
+@pytest.mark.skipif(shutil.which("ffmpeg") is not None, reason="ffmpeg is installed here")
+def test_mp4_without_ffmpeg_says_what_to_do(record, tmp_path):
+    with pytest.raises(UserError, match="needs ffmpeg"):
+        animate_record(record, tmp_path / "show.mp4")
+
+
+def test_recorded_plan_is_the_flown_part_of_the_plan(record, plan):
+    again = recorded_plan(record)
+    p = PlanPath(plan)
+    rows = [plan.sysids.index(s) for s in again.sysids]
+    assert again.sysids == p.sysids and again.active.all()
+    assert again.duration == pytest.approx(p.end - p.start, abs=0.1)
+    t = np.array([0.0, again.duration / 2, again.duration])
+    np.testing.assert_allclose(again.sample(t)[0], plan.sample(t + p.start)[0][:, rows], atol=0.01)
+    assert [ph.name for ph in again.phases] == [ph.name for ph in plan.phases if ph.name not in ("takeoff", "land")]
+    assert PlanPath(again).start == 0.0
+
+
+def test_only_a_completed_record_flies_again(plan, tmp_path):
+    rec = MissionRecord.load(write_record(tmp_path / RECORD_NAME, plan, complete=False))
+    with pytest.raises(UserError, match="did not complete"):
+        recorded_plan(rec)
+    # and a record without its plan line cannot be drawn
+    head = (tmp_path / RECORD_NAME).read_text().splitlines()[:2]
+    (tmp_path / "short.jsonl").write_text("\n".join(head) + "\n")
+    with pytest.raises(UserError, match="no plan line"):
+        plot_record(MissionRecord.load(tmp_path / "short.jsonl"), tmp_path)
