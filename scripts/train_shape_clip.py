@@ -132,8 +132,8 @@ def mine(model, config: dict, rng: np.random.Generator, args) -> tuple[np.ndarra
     scorer = scorer_from(model, config, precision="fp32")
     images, labels = [], []
     names = list(SHAPES)
-    for i in rng.permutation(len(names))[: args.mine_prompts]:
-        name = names[i]
+    for name in args.mine_shapes:
+        i = names.index(name)
         contour = "hull" if SHAPES[name].convex and rng.random() < 0.6 else "alpha"
         params = SearchParams(robots=int(rng.choice([20, 40, 70, 70])), iterations=args.mine_iterations,
                               population=400, best=10, sampled=60, interior=5, random=60, contour=contour)
@@ -158,15 +158,17 @@ def mine(model, config: dict, rng: np.random.Generator, args) -> tuple[np.ndarra
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--steps", type=int, nargs="+", default=[500, 300, 600],
+    ap.add_argument("--steps", type=int, nargs="+", default=[500, 300],
                     help="optimiser steps of each stage (each stage: warm-up, cosine decay, fresh optimiser)")
-    ap.add_argument("--lrs", type=float, nargs="+", default=[1e-3, 5e-4, 5e-4], help="peak learning rate of each stage")
+    ap.add_argument("--lrs", type=float, nargs="+", default=[1e-3, 5e-4], help="peak learning rate of each stage")
     ap.add_argument("--from-stage", type=int, default=1,
                     help="start at this stage (1-based) from the checkpoint in the package")
     ap.add_argument("--batch", type=int, default=128)
-    ap.add_argument("--rounds", type=int, default=0, help="search-hardening rounds after the stages")
+    ap.add_argument("--rounds", type=int, default=1, help="search-hardening rounds after the stages")
     ap.add_argument("--round-steps", type=int, default=150)
-    ap.add_argument("--mine-prompts", type=int, default=12)
+    ap.add_argument("--mine-shapes", nargs="+", default=["drop", "diamond", "circle", "kite", "house", "square",
+                                                         "triangle", "inverted triangle", "hexagon", "star"],
+                    help="shapes searched for in each round (default: the paper's nine and a star)")
     ap.add_argument("--mine-iterations", type=int, default=8)
     ap.add_argument("--save-every", type=int, default=50)
     ap.add_argument("--threads", type=int, default=2)

@@ -10,8 +10,8 @@ from clipswarm_gcs.formation.scorers.bundled import load_bundled
 from clipswarm_gcs.formation.shapes import SHAPES, perimeter_points
 from clipswarm_gcs.formation.training_data import CLASSES
 
-CASES = [("square", "hull"), ("circle", "hull"), ("triangle", "hull"), ("diamond", "hull"), ("hexagon", "hull"),
-         ("drop", "hull"), ("kite", "hull"), ("star", "alpha"), ("heart", "alpha")]
+CASES = [("square", "hull"), ("triangle", "hull"), ("inverted triangle", "hull"), ("hexagon", "hull"),
+         ("diamond", "hull"), ("drop", "hull"), ("rectangle", "hull"), ("letter L", "alpha")]
 
 
 @pytest.fixture(scope="module")

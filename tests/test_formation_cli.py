@@ -53,7 +53,8 @@ def test_formation_writes_json_and_the_papers_figures(tmp_path, monkeypatch, cap
     (["a diamond", "--clip", "ViT-B-32"], "is not NAME:TAG or NAME:/path/to/weights"),
     (["a diamond", "--precision", "fp16"], "unknown precision 'fp16'"),
     (["a diamond", "--contour", "star"], "contour must be one of hull, alpha"),
-    (["a diamond", "--population", "700"], "use a population of at least 760"),
+    (["a diamond", "--population", "700", "--best", "40", "--sampled", "250", "--random", "230"],
+     "use a population of at least 760"),
     (["a blorp", "--clip", "iou"], "names none"),
 ])
 def test_bad_input_is_one_line_and_exit_code_2(args, message, tmp_path, monkeypatch, capsys):

@@ -35,6 +35,14 @@ def test_defaults_are_table_1():
     assert p.altered == 22 * p.best and sum(p.sizes().values()) == p.population
 
 
+def test_scaled_keeps_table_1_proportions_and_explicit_values_win():
+    p = SearchParams.scaled(400, iterations=3)
+    assert (p.population, p.best, p.sampled, p.random, p.iterations) == (400, 10, 62, 58, 3)
+    assert p.altered == 22 * p.best and sum(p.sizes().values()) == 400
+    assert SearchParams.scaled(400, best=5).best == 5
+    assert SearchParams.scaled() == SearchParams()
+
+
 @pytest.mark.parametrize("bad, message", [
     (dict(robots=2), "robots must be at least 3"),
     (dict(population=700), "use a population of at least 760"),
