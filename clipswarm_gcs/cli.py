@@ -226,7 +226,7 @@ def fly(
                    "Default: 8 fake vehicles started for the run (sitl/fleet-fake.yaml)."),
     formation: Optional[Path] = typer.Option(None, help="formation.json to fly; skips the search."),
     clip: Optional[str] = typer.Option(None, help="Scorer for the search (see `formation --help`) [bundled]."),
-    precision: str = typer.Option("bf16", help="Scorer precision: fp32 or bf16."),
+    precision: str = typer.Option("auto", help="Scorer precision: fp32, bf16 or auto (bf16 where native)."),
     robots: Optional[int] = typer.Option(None, help="Robots in the formation [every vehicle of the fleet]."),
     iterations: Optional[int] = typer.Option(None, help="Iterations of the search [50]."),
     population: Optional[int] = typer.Option(None, help="Formations per iteration [1600]."),

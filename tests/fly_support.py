@@ -16,7 +16,7 @@ import numpy as np
 import yaml
 
 from clipswarm_gcs.mission.record import MissionRecord
-from clipswarm_gcs.planning.frames import ned_to_enu
+from clipswarm_gcs.frames import ned_to_enu
 from clipswarm_gcs.planning.types import Plan
 from clipswarm_gcs.sim import free_udp_ports
 

@@ -10,7 +10,7 @@ from clipswarm_gcs.fleet.manager import check_flyable
 from clipswarm_gcs.fleet.stream import PlanClock, PlanPath
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.types import Formation
-from clipswarm_gcs.planning.frames import enu_to_ned
+from clipswarm_gcs.frames import enu_to_ned
 from clipswarm_gcs.planning.planner import plan_show
 
 

@@ -9,7 +9,7 @@ import pytest
 
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.planning.export import CSV_HEADER, read_skybrush_zip, write_outputs
-from clipswarm_gcs.planning.frames import enu_to_geodetic, enu_to_ned, geodetic_to_enu, ned_to_enu
+from clipswarm_gcs.frames import enu_to_geodetic, enu_to_ned, geodetic_to_enu, ned_to_enu
 from clipswarm_gcs.planning.planner import plan_show
 from clipswarm_gcs.planning.types import Plan
 

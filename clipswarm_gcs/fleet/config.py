@@ -11,7 +11,7 @@ One YAML file (schema below, validated by pydantic) describes a whole show:
            center: [0, 0], altitude: 25, size: 30, hold: 10}
     limits: {min_separation: 3, max_speed_xy: 10, max_speed_up: 2, ...}
 
-Frames (see `clipswarm_gcs.planning.frames`): homes and the show centre are in the show frame,
+Frames (see `clipswarm_gcs.frames`): homes and the show centre are in the show frame,
 ENU metres at the show origin; a geodetic home needs `show.origin`. A vehicle's home is where
 it boots: the origin of its PX4 local NED frame. Mistakes raise `UserError` naming the file
 and the field.
@@ -30,7 +30,7 @@ from pydantic import (BaseModel, ConfigDict, Field, NonNegativeFloat, PositiveFl
 
 from clipswarm_gcs import px4
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.planning.frames import enu_to_geodetic, geodetic_to_enu
+from clipswarm_gcs.frames import enu_to_geodetic, geodetic_to_enu
 from clipswarm_gcs.sim.faults import Faults
 
 FORMAT_VERSION = 1

@@ -34,7 +34,7 @@ from clipswarm_gcs.fleet.policy import Action, Fault, FaultEvent, Policy, Respon
 from clipswarm_gcs.fleet.vehicle import CommandFailed, Vehicle
 from clipswarm_gcs.mission.record import MissionWriter
 from clipswarm_gcs.fleet.stream import FlightPath, SetpointStream
-from clipswarm_gcs.planning.frames import geodetic_to_enu, ned_to_enu
+from clipswarm_gcs.frames import geodetic_to_enu, ned_to_enu
 
 
 @dataclass

@@ -21,7 +21,7 @@ import numpy as np
 
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.mission.record import MissionRecord
-from clipswarm_gcs.planning.frames import enu_to_ned_vector, heading_axes, ned_to_enu
+from clipswarm_gcs.frames import enu_to_ned_vector, heading_axes, ned_to_enu
 from clipswarm_gcs.planning.types import Phase, Plan
 
 FOLLOW_GAP_S = 0.25  # setpoints further apart than this end a stretch of plan-following

@@ -18,7 +18,7 @@ from scipy.spatial import cKDTree
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.fleet.config import Limits, ShowGeometry
 from clipswarm_gcs.formation.types import Formation
-from clipswarm_gcs.planning.frames import heading_axes
+from clipswarm_gcs.frames import heading_axes
 
 UP = np.array([0.0, 0.0, 1.0])
 

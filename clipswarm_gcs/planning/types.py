@@ -22,7 +22,7 @@ import numpy as np
 from clipswarm_gcs import __version__
 from clipswarm_gcs.documents import load_document
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.planning.frames import enu_to_ned, enu_to_ned_vector
+from clipswarm_gcs.frames import enu_to_ned, enu_to_ned_vector
 from clipswarm_gcs.planning.safety import SafetyReport
 
 FORMAT = "clipswarm-gcs/plan"
