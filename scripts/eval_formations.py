@@ -23,7 +23,8 @@ import torch
 from rich.console import Console
 from rich.table import Table
 
-from clipswarm_gcs.formation.scorers.bundled import load_bundled, shape_in
+from clipswarm_gcs.formation.scorers.bundled import load_bundled
+from clipswarm_gcs.formation.shapes import shape_named_in
 from clipswarm_gcs.formation.search import SearchParams, search
 from clipswarm_gcs.formation.training_data import SHAPES, contour_ious
 
@@ -63,7 +64,7 @@ def main() -> None:
     runs, passed = [], 0
     prompts = [p for p in PROMPTS if not args.prompts or p[0] in args.prompts]
     for prompt, contour in prompts:
-        true = shape_in(prompt)
+        true = shape_named_in(prompt)
         assert true is not None
         bar = CONVEX_BAR if SHAPES[true].convex else CONCAVE_BAR
         t0 = time.perf_counter()

@@ -1,16 +1,16 @@
 """Train the bundled shape CLIP from generated formation drawings only, and write it into the package.
 
-    python scripts/train_shape_clip.py --seed 0
+    python scripts/train_shape_clip.py --seed 0        # the shipped checkpoint: stages 500 + 300 steps
 
-Phase 1 trains on judged drawings from `training_data.FormationData`. Each
-step's loss is CLIP's symmetric contrastive loss with every same-class pair in
-the batch counted as a positive, plus a cross-entropy of each image against
-one caption per class (the rival set the scorer's margin uses).
+Each stage trains on judged drawings from `training_data.FormationData`
+(stage 2 with more concave shapes, `STAGE_DATA`). Each step's loss is CLIP's
+symmetric contrastive loss with every same-class pair counted as a positive,
+a cross-entropy of each image against one caption per class (the rival set
+the scorer's margin uses) and both towers against per-class anchors.
 
-Phase 2 (`--rounds`) hardens the model against the search: it runs short
-searches with the current model, lets the contour-IoU judge label their winners
-(kept as the shape when they are it, else a blob), and keeps training on a mix
-of fresh drawings and all winners mined so far.
+`--rounds` hardens the model against the search: it runs short searches with
+the current model, lets the contour-IoU judge label their winners (near misses
+become blobs), and keeps training on fresh drawings plus all winners mined so far.
 
 The checkpoint is written into clipswarm_gcs/models/ every `--save-every`
 steps and at the end; a run is deterministic for a seed up to CPU thread scheduling.
@@ -22,7 +22,6 @@ import argparse
 import json
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -164,7 +163,7 @@ def main() -> None:
     ap.add_argument("--from-stage", type=int, default=1,
                     help="start at this stage (1-based) from the checkpoint in the package")
     ap.add_argument("--batch", type=int, default=128)
-    ap.add_argument("--rounds", type=int, default=1, help="search-hardening rounds after the stages")
+    ap.add_argument("--rounds", type=int, default=0, help="search-hardening rounds after the stages")
     ap.add_argument("--round-steps", type=int, default=150)
     ap.add_argument("--mine-shapes", nargs="+", default=["drop", "diamond", "circle", "kite", "house", "square",
                                                          "triangle", "inverted triangle", "hexagon", "star"],

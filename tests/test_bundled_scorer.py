@@ -11,8 +11,9 @@ import torch
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers import Scorer, make_scorer
 from clipswarm_gcs.formation.scorers.bundled import (CONFIG_PATH, SCORER_ID, WEIGHTS_PATH, knows, load_bundled,
-                                                     out_of_vocabulary_note, rival_captions, shape_in)
+                                                     out_of_vocabulary_note, rival_captions)
 from clipswarm_gcs.formation.scorers.openclip import ClipScorer
+from clipswarm_gcs.formation.shapes import shape_named_in
 from clipswarm_gcs.formation.training_data import CLASSES
 
 
@@ -56,9 +57,9 @@ def test_training_preprocessing_is_the_scorers(scorer):
 
 
 def test_prompt_vocabulary_check():
-    assert shape_in("the contour of a drop") == "drop"
-    assert shape_in("an upside-down triangle") == "inverted triangle"  # the longer phrase wins
-    assert shape_in("a five-pointed star please") == "star"
+    assert shape_named_in("the contour of a drop") == "drop"
+    assert shape_named_in("an upside-down triangle") == "inverted triangle"  # the longer phrase wins
+    assert shape_named_in("a five-pointed star please") == "star"
     assert knows("A Diamond") and not knows("a giraffe")
     assert out_of_vocabulary_note("a diamond") is None
     note = out_of_vocabulary_note("a giraffe")

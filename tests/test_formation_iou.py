@@ -7,7 +7,7 @@ import pytest
 
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.render import Drawer
-from clipswarm_gcs.formation.scorers.iou import IouScorer, shape_named_in
+from clipswarm_gcs.formation.scorers.iou import IouScorer, target_shape
 from clipswarm_gcs.formation.shapes import SHAPES, sample_formation
 
 
@@ -21,7 +21,7 @@ def _drawn(shape: str, contour: str = "hull", scale: float = 25.0, centre=(50.0,
     ("a five-pointed star", "star"), ("a Stop Sign", "octagon"),
 ])
 def test_the_prompt_names_the_target(prompt, shape):
-    assert shape_named_in(prompt).name == shape
+    assert target_shape(prompt).name == shape
 
 
 def test_a_prompt_without_a_known_shape_is_a_user_error():

@@ -11,6 +11,7 @@ area 1 and centroid 0, so any two can be compared directly.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import cv2
@@ -157,6 +158,35 @@ SHAPES: dict[str, Shape] = {
     for name, (poly, syn) in _POLYS.items()
 }
 """Every shape the project knows, by canonical name."""
+
+_WORD = re.compile(r"[a-z0-9]+(?:['-][a-z0-9]+)*")
+
+
+def words(text: str) -> list[str]:
+    """Lower-case words of a caption (hyphenated words and apostrophes kept whole)."""
+    return _WORD.findall(text.lower())
+
+
+def find_shape(prompt: str) -> tuple[str | None, int, int]:
+    """(shape, start, end): the vocabulary shape a prompt names and at which words; the longest phrase wins."""
+    w = words(prompt)
+    found: tuple[str | None, int, int] = (None, 0, 0)
+    for name, shape in SHAPES.items():
+        for phrase in shape.words:
+            p = words(phrase)
+            if len(p) <= found[2] - found[1]:
+                continue
+            for i in range(len(w) - len(p) + 1):
+                if w[i:i + len(p)] == p:
+                    found = (name, i, i + len(p))
+                    break
+    return found
+
+
+def shape_named_in(prompt: str) -> str | None:
+    """The vocabulary shape a prompt names ("the contour of a drop" -> "drop"), or None."""
+    return find_shape(prompt)[0]
+
 
 PREDEFINED = ("square", "triangle", "circle", "inverted triangle", "hexagon")
 """The paper's warm-start formations (Algorithm 1, step 1)."""

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from clipswarm_gcs.formation.render import ContourKind, Drawer, contour_mask, region_outline
-from clipswarm_gcs.formation.shapes import (SHAPES, interior_points, normalize_polygon, perimeter_points,
+from clipswarm_gcs.formation.shapes import (SHAPES, interior_points, words, normalize_polygon, perimeter_points,
                                             polygon_mask)
 from clipswarm_gcs.formation.types import CANVAS
 
@@ -53,14 +53,6 @@ CONCAVE_IOU = 0.7
 """The same for concave shapes, whose alpha contours lose thin parts and narrow notches."""
 BLOB_IOU = 0.78
 """A drawing is labelled a blob only if its contour stays below this IoU with every shape."""
-
-_WORD = re.compile(r"[a-z0-9]+(?:['-][a-z0-9]+)*")
-
-
-def words(text: str) -> list[str]:
-    """Lower-case words of a caption (hyphenated words and apostrophes kept whole)."""
-    return _WORD.findall(text.lower())
-
 
 def class_words(name: str) -> tuple[str, ...]:
     """Every phrase that names a class: a shape's canonical name and synonyms, or a negative's captions."""

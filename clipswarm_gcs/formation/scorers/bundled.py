@@ -27,7 +27,8 @@ import torch
 
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.scorers.openclip import ClipScorer, ImageNorm, resolve_device
-from clipswarm_gcs.formation.training_data import CLASSES, SHAPES, words
+from clipswarm_gcs.formation.shapes import SHAPES, find_shape, shape_named_in, words
+from clipswarm_gcs.formation.training_data import CLASSES
 
 log = logging.getLogger(__name__)
 
@@ -81,30 +82,9 @@ def build_model(model_cfg: dict[str, Any]) -> torch.nn.Module:
     return CLIP(**model_cfg)
 
 
-def _find_shape(prompt: str) -> tuple[str | None, int, int]:
-    """(shape, start, end): the vocabulary shape a prompt names and where, by word; longest phrase wins."""
-    w = words(prompt)
-    found: tuple[str | None, int, int] = (None, 0, 0)
-    for name, shape in SHAPES.items():
-        for phrase in shape.words:
-            p = words(phrase)
-            if len(p) <= found[2] - found[1]:
-                continue
-            for i in range(len(w) - len(p) + 1):
-                if w[i:i + len(p)] == p:
-                    found = (name, i, i + len(p))
-                    break
-    return found
-
-
-def shape_in(prompt: str) -> str | None:
-    """The vocabulary shape a prompt names, or None."""
-    return _find_shape(prompt)[0]
-
-
 def knows(prompt: str) -> bool:
     """True when the bundled model was trained on the shape the prompt names."""
-    return shape_in(prompt) is not None
+    return shape_named_in(prompt) is not None
 
 
 def out_of_vocabulary_note(prompt: str) -> str | None:
@@ -123,7 +103,7 @@ def rival_captions(prompt: str) -> list[str]:
     Keeping the prompt's template and swapping only the shape means the margin
     measures the shape, not the phrasing. A prompt naming no known shape has no rivals.
     """
-    own, i, j = _find_shape(prompt)
+    own, i, j = find_shape(prompt)
     if own is None:
         return []
     w = words(prompt)

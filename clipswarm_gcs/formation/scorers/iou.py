@@ -14,28 +14,20 @@ drawer's margin keeps the corner white.
 
 from __future__ import annotations
 
-import re
-
 import cv2
 import numpy as np
 
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.formation.shapes import SHAPES, Shape
+from clipswarm_gcs.formation.shapes import SHAPES, Shape, shape_named_in
 
 
-def shape_named_in(prompt: str) -> Shape:
-    """The vocabulary shape a prompt names (the longest name or synonym found as whole words)."""
-    text = " ".join(re.findall(r"[a-z0-9]+", prompt.lower()))
-    best: tuple[int, Shape] | None = None
-    for shape in SHAPES.values():
-        for word in shape.words:
-            w = " ".join(re.findall(r"[a-z0-9]+", word.lower()))
-            if re.search(rf"\b{re.escape(w)}\b", text) and (best is None or len(w) > best[0]):
-                best = (len(w), shape)
-    if best is None:
+def target_shape(prompt: str) -> Shape:
+    """The vocabulary shape a prompt names: the IoU scorer's target."""
+    name = shape_named_in(prompt)
+    if name is None:
         raise UserError(f"the iou scorer needs a prompt naming a shape it knows ({', '.join(list(SHAPES)[:8])}, ...); "
                         f"{prompt!r} names none")
-    return best[1]
+    return SHAPES[name]
 
 
 class IouScorer:
@@ -50,7 +42,7 @@ class IouScorer:
     def set_prompt(self, text: str) -> None:
         """Target the shape the prompt names, unless a target was given."""
         if self._prompted:
-            self.target = shape_named_in(text)
+            self.target = target_shape(text)
             self.id = f"iou:{self.target.name}"
 
     def score(self, images: np.ndarray) -> np.ndarray:
