@@ -184,8 +184,8 @@ def plan(
             check_prompt(prompt)
         params = SearchParams.scaled(robots=len(config.vehicles), iterations=iterations,
                                      spacing=required_spacing(config.show, config.limits))
-        scorer = make_scorer(clip)
-        shapes = [search_live(p, scorer, params, seed, Console(stderr=True)) for p in prompts]
+        scorer, progress = make_scorer(clip), Console(stderr=True)
+        shapes = [search_live(p, scorer, params, seed, progress) for p in prompts]
         for k, shape in enumerate(shapes):
             shape.save(out / f"formation-{k + 1}.json")
     result = plan_show(config, shapes, options)

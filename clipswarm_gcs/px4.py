@@ -44,11 +44,6 @@ def sitl_api_port(instance: int) -> int:
     return API_PORT_BASE + instance if instance < SEPARATE_PORT_INSTANCES else SHARED_API_PORT
 
 
-def sitl_bind_port(instance: int) -> int:
-    """The UDP port SITL instance `instance` binds for its API link."""
-    return API_BIND_PORT_BASE + instance
-
-
 # --- custom mode (HEARTBEAT.custom_mode, DO_SET_MODE param2/param3) ---
 
 

@@ -46,7 +46,6 @@ class VehicleState:
     mode: str = "UNKNOWN"
     ned: tuple[float, float, float] | None = None
     vel: tuple[float, float, float] | None = None
-    ned_t: float = -math.inf
     global_pos: tuple[float, float, float, float] | None = None  # lat, lon, amsl, relative alt
     home: tuple[float, float, float] | None = None  # lat, lon, amsl
     battery_pct: float | None = None
@@ -196,7 +195,7 @@ class Vehicle:
         vel = (v.north_m_s, v.east_m_s, v.down_m_s)
         now = self._sample("ned", *ned, *vel)
         s = self.state
-        s.ned, s.vel, s.ned_t = ned, vel, now
+        s.ned, s.vel = ned, vel
         if s.setpoint is not None:
             s.error_m = math.dist(ned, s.setpoint)
         self._heard(now)
@@ -277,9 +276,6 @@ class Vehicle:
 
     async def start_offboard(self) -> None:
         await self._command("offboard_start", self.offboard.start)
-
-    async def stop_offboard(self) -> None:
-        await self._command("offboard_stop", self.offboard.stop)
 
     async def hold(self) -> None:
         await self._command("hold", self.action.hold)
