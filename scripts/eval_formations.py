@@ -8,7 +8,8 @@ defaults unless overridden), then takes the final formation's contour (hull,
 or alpha where the prompt is listed with it), centres it and scales it to
 area 1, and computes its IoU with every vocabulary shape (upright). A run
 passes when the prompt's shape ranks first with IoU >= 0.88 (convex shapes)
-or >= 0.7 (concave). Prints one row per run and the time per prompt.
+or >= 0.7 (concave). Prints one row per run and the time per prompt;
+`--figure` draws every final formation (failures titled in red).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import torch
 from rich.console import Console
 from rich.table import Table
 
+from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers.bundled import load_bundled
 from clipswarm_gcs.formation.shapes import shape_named_in
 from clipswarm_gcs.formation.search import SearchParams, search
@@ -36,13 +38,6 @@ PROMPTS: tuple[tuple[str, str], ...] = (
 CONVEX_BAR, CONCAVE_BAR = 0.88, 0.7
 
 
-def scaled_params(population: int, iterations: int, robots: int, contour: str) -> SearchParams:
-    """Table 1's proportions (b 40, k 250, r 230, h 5 of n 1600) at another population size."""
-    f = population / 1600
-    return SearchParams(robots=robots, iterations=iterations, population=population, best=max(2, round(40 * f)),
-                        sampled=round(250 * f), random=round(230 * f), contour=contour)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--iterations", type=int, default=50)
@@ -51,6 +46,7 @@ def main() -> None:
     ap.add_argument("--robots", type=int, default=70)
     ap.add_argument("--prompts", nargs="*", help="only these prompts (default: all nine)")
     ap.add_argument("--json", type=Path, help="also write every run's numbers here")
+    ap.add_argument("--figure", type=Path, help="also draw every run's final formation into this PNG")
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -70,7 +66,8 @@ def main() -> None:
         t0 = time.perf_counter()
         for seed in range(args.seeds):
             t = time.perf_counter()
-            params = scaled_params(args.population, args.iterations, args.robots, contour)
+            params = SearchParams.scaled(args.population, iterations=args.iterations, robots=args.robots,
+                                         contour=contour)
             formation = search(prompt, scorer, params, seed=seed)
             ious = contour_ious(formation.positions[None], contour)[0]
             order = np.argsort(-ious)
@@ -93,6 +90,29 @@ def main() -> None:
                   f"{CONCAVE_BAR} concave)")
     if args.json:
         args.json.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "runs": runs}, indent=1))
+    if args.figure:
+        draw_runs(runs, args.seeds, args.figure)
+
+
+def draw_runs(runs: list[dict], seeds: int, path: Path) -> None:
+    """One row per seed, one column per prompt: the final drawing, its IoU with the true shape and pass/fail."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = len(runs) // seeds
+    fig, axes = plt.subplots(seeds, cols, figsize=(1.9 * cols, 2.1 * seeds), squeeze=False)
+    for ax, run in zip(axes.T.ravel(), runs):  # runs are prompt-major
+        image = Drawer(224, run["contour"]).draw(np.asarray(run["positions"])[None]).images[0]
+        ax.imshow(image, cmap="gray", vmin=0, vmax=255)
+        ok = run["rank"] == 1 and run["iou"] >= (CONVEX_BAR if SHAPES[run["true"]].convex else CONCAVE_BAR)
+        ax.set_title(f"{run['prompt']}\nIoU {run['iou']:.2f}, rank {run['rank']}", fontsize=7,
+                     color="black" if ok else "tab:red")
+        ax.set_axis_off()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 if __name__ == "__main__":

@@ -3,10 +3,12 @@
     python scripts/eval_shape_clip.py [--n 2048] [--seed 20000]
 
 Renders come from `training_data.FormationData` with a seed the training never
-uses, half hull and half alpha contours, robot counts 16-100. Each drawing is
-classified by the highest cosine among the captions "a <class>" for every
-class (32 shapes, a random scatter, an irregular blob). Prints top-1 over all
-drawings, over the drawings of shapes (against shape captions only) and per class.
+uses, half hull and half alpha contours, robot counts 16-100, with the judge's
+hard labels (drawings too close to call between two classes are left out).
+Each drawing is classified by the highest cosine among the captions
+"a <class>" for every class (32 shapes, a random scatter, an irregular blob).
+Prints top-1 over all drawings, over the drawings of shapes (against shape
+captions only) and per class.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from clipswarm_gcs.formation.training_data import CLASSES, SHAPES, FormationData
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--n", type=int, default=2048, help="drawings to generate (a few are dropped as ambiguous)")
+    ap.add_argument("--n", type=int, default=2048, help="drawings to generate (those too close to call are dropped)")
     ap.add_argument("--seed", type=int, default=20_000)
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
@@ -36,8 +38,8 @@ def main() -> None:
     images, labels = [], []
     for _ in range(args.n // 64):
         s = data.sample(64)
-        images.append(s.images)
-        labels.append(s.labels)
+        images.append(s.images[s.labels >= 0])
+        labels.append(s.labels[s.labels >= 0])
     x, y = np.concatenate(images), np.concatenate(labels)
 
     t0 = time.perf_counter()

@@ -24,11 +24,11 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-import yaml
 from pydantic import (BaseModel, ConfigDict, Field, NonNegativeFloat, PositiveFloat, ValidationError,
                       model_validator)
 
 from clipswarm_gcs import px4
+from clipswarm_gcs.documents import load_document
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.frames import enu_to_geodetic, geodetic_to_enu
 from clipswarm_gcs.sim.faults import Faults
@@ -321,13 +321,10 @@ def grid_vehicles(count: int, *, spacing: float = DEFAULT_GRID_SPACING, port_bas
 
 def load_fleet(path: str | Path) -> FleetConfig:
     """Read and validate a fleet/show YAML file."""
-    path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise UserError(f"fleet file {path} does not exist; see sitl/fleet-fake.yaml for an example") from None
-    except yaml.YAMLError as err:
-        raise UserError(f"fleet file {path} is not valid YAML: {err}".replace("\n", " ")) from None
-    if not isinstance(data, dict):
-        raise UserError(f"fleet file {path} must be a YAML mapping with `vehicles`, `show`, `limits`")
-    return FleetConfig.from_dict(data, source=str(path))
+
+    def parse(data: Any) -> FleetConfig:
+        if not isinstance(data, dict):
+            raise UserError(f"fleet file {path} must be a YAML mapping with `vehicles`, `show`, `limits`")
+        return FleetConfig.from_dict(data, source=str(path))
+
+    return load_document(path, "fleet file", "see sitl/fleet-fake.yaml for an example", parse, syntax="YAML")

@@ -9,9 +9,12 @@ robots, and shapes distorted just enough to stop being themselves.
 
 Every drawing is labelled by an independent judge rather than by the recipe
 that made it: the IoU of its drawn contour with each vocabulary outline, both
-centred and scaled to equal area, upright (`contour_ious`). A drawing keeps a
-shape's label only if it is that shape by the same measure the end-to-end
-evaluation uses, and a blob is a blob only if it is far from every shape.
+centred and scaled to equal area, upright (`contour_ious`), the measure the
+end-to-end evaluation uses. Training takes the judge's verdict as a soft
+target (`soft_targets`): a drawing halfway between two shapes is partly both,
+so the model's score rises smoothly as a formation morphs towards the prompt's
+shape, which is the slope the search climbs. Evaluation takes hard labels
+(`hard_labels`), dropping the drawings that are too close to call.
 """
 
 from __future__ import annotations
@@ -23,8 +26,8 @@ import cv2
 import numpy as np
 
 from clipswarm_gcs.formation.render import ContourKind, Drawer, contour_mask, region_outline
-from clipswarm_gcs.formation.shapes import (SHAPES, interior_points, words, normalize_polygon, perimeter_points,
-                                            polygon_mask)
+from clipswarm_gcs.formation.shapes import (PREDEFINED, SHAPES, interior_points, words, normalize_polygon,
+                                            perimeter_points, polygon_mask)
 from clipswarm_gcs.formation.types import CANVAS
 
 SCATTER, BLOB = "random scatter", "irregular blob"
@@ -51,8 +54,14 @@ POSITIVE_IOU = 0.86
 """A drawing is labelled as a shape only if its contour has at least this IoU with it (and none higher)."""
 CONCAVE_IOU = 0.7
 """The same for concave shapes, whose alpha contours lose thin parts and narrow notches."""
-BLOB_IOU = 0.78
-"""A drawing is labelled a blob only if its contour stays below this IoU with every shape."""
+BLOB_GAP = 0.08
+"""A drawing is labelled a blob when its best IoU is this far below that shape's bar (`MIN_IOU`)."""
+CLEAR_GAP = 0.02
+"""A hard label needs its shape's IoU this far above the next shape's; closer calls are dropped."""
+SHAPE_TEMPERATURE = 0.015
+"""Soft targets: IoU units per e-fold of odds between two shapes (0.015: 0.03 IoU apart -> 88 % / 12 %)."""
+BLOB_TEMPERATURE = 0.02
+"""Soft targets: IoU units per e-fold of odds between "some shape" and a blob."""
 
 def class_words(name: str) -> tuple[str, ...]:
     """Every phrase that names a class: a shape's canonical name and synonyms, or a negative's captions."""
@@ -121,6 +130,44 @@ def contour_ious(formations: np.ndarray, kind: ContourKind) -> np.ndarray:
     inter = masks @ _SHAPE_FLAT.T
     union = masks.sum(1, keepdims=True) + _SHAPE_AREA - inter
     return inter / np.maximum(union, 1)
+
+
+_SCATTER_ID, _BLOB_ID = CLASSES.index(SCATTER), CLASSES.index(BLOB)
+
+
+def soft_targets(ious: np.ndarray) -> np.ndarray:
+    """(n, len(CLASSES)) training targets from the judge's IoUs: how much each drawing is each class.
+
+    P(some shape) is a logistic in how far the best IoU clears that shape's bar
+    (half at `MIN_IOU - BLOB_GAP / 2`); the rest is the blob. Among shapes the
+    odds follow the IoUs (`SHAPE_TEMPERATURE`), so near-twins such as circle and
+    octagon share a drawing that is both, and a morph from a triangle into a
+    diamond hands its mass over gradually.
+    """
+    best = ious.argmax(1)
+    clear = ious.max(1) - (MIN_IOU[best] - BLOB_GAP / 2)
+    p_shape = 1.0 / (1.0 + np.exp(-clear / BLOB_TEMPERATURE))
+    z = (ious - ious.max(1, keepdims=True)) / SHAPE_TEMPERATURE
+    shares = np.exp(z) / np.exp(z).sum(1, keepdims=True)
+    out = np.zeros((len(ious), len(CLASSES)), np.float32)
+    out[:, : len(SHAPES)] = shares * p_shape[:, None]
+    out[:, _BLOB_ID] = 1.0 - p_shape
+    return out
+
+
+def hard_labels(ious: np.ndarray) -> np.ndarray:
+    """(n,) the judge's verdict as one class each, -1 where it is too close to call (evaluation labels).
+
+    A shape when its IoU is the highest, clears the shape's bar and beats the
+    runner-up by `CLEAR_GAP`; a blob when the best IoU is `BLOB_GAP` below its bar.
+    """
+    order = np.sort(ious, axis=1)
+    best, top, second = ious.argmax(1), order[:, -1], order[:, -2]
+    out = np.full(len(ious), -1)
+    clear = (top >= MIN_IOU[best]) & (top - second >= CLEAR_GAP)
+    out[clear] = best[clear]
+    out[top < MIN_IOU[best] - BLOB_GAP] = _BLOB_ID
+    return out
 
 
 # --------------------------------------------------------------------------- point sets
@@ -210,14 +257,32 @@ def scatter(robots: int, rng: np.random.Generator, canvas: float = CANVAS) -> np
     return np.clip(pts, 0, canvas)
 
 
+def _from_top(poly: np.ndarray, count: int) -> np.ndarray:
+    """`count` points evenly along an outline, starting where it crosses straight up from its centroid."""
+    dense = perimeter_points(poly, count)
+    up = np.argmin(np.abs(np.angle(dense[:, 0] + 1j * dense[:, 1]) - np.pi / 2))
+    return np.roll(dense, -up, axis=0)
+
+
+def morph(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
+    """An outline a fraction `t` of the way from outline `a` to outline `b`, matched by arc length from the top.
+
+    The search reaches a shape by morphing what it has (its warm start is
+    square, triangle, circle...) step by step; drawings along such paths teach
+    the model a score that rises all the way, not only at the destination.
+    """
+    return normalize_polygon((1 - t) * _from_top(a, 120) + t * _from_top(b, 120))
+
+
 # --------------------------------------------------------------------------- batches
 
 @dataclass
 class Sample:
-    """Labelled drawings of one robot count and one contour kind."""
+    """Judged drawings of one robot count and one contour kind."""
 
     images: np.ndarray  # (n, size, size) uint8, owned (not a drawer view)
-    labels: np.ndarray  # (n,) int, index into CLASSES
+    targets: np.ndarray  # (n, len(CLASSES)) float32 soft targets, rows sum to 1
+    labels: np.ndarray  # (n,) int hard labels (index into CLASSES), -1: too close to call
     formations: np.ndarray  # (n, m, 2) canvas units
     contour: ContourKind
 
@@ -226,72 +291,70 @@ class FormationData:
     """Generates judged, labelled drawings in the search's exact style, chunk by chunk."""
 
     _CONVEX = [i for i, s in enumerate(SHAPES.values()) if s.convex]
-    _SCATTER, _BLOB = CLASSES.index(SCATTER), CLASSES.index(BLOB)
+    _START = [list(SHAPES).index(name) for name in PREDEFINED]
 
     def __init__(self, size: int, seed: int = 0, robots: tuple[int, int] = (16, 100),
-                 negative_share: float = 0.3, concave_weight: float = 2.0, alpha_min_robots: int = 16) -> None:
-        """`concave_weight`: how much more often a concave shape is drawn than a convex one (the
-        judge rejects more of their drawings); `alpha_min_robots`: fewest robots in an alpha
-        drawing (below ~35 an alpha contour rarely keeps a concave outline)."""
+                 negative_share: float = 0.3, morph_share: float = 0.25, concave_weight: float = 2.0,
+                 alpha_min_robots: int = 16) -> None:
+        """`morph_share`: part of the shape drawings that are morphs between two shapes (half of them
+        from a warm-start shape); `concave_weight`: how much more often a concave shape is drawn than a
+        convex one; `alpha_min_robots`: fewest robots in an alpha drawing (below ~35 an alpha contour
+        rarely keeps a concave outline)."""
         self.size, self.robots, self.negative_share = size, robots, negative_share
-        self.concave_weight, self.alpha_min_robots = concave_weight, alpha_min_robots
+        self.morph_share, self.concave_weight, self.alpha_min_robots = morph_share, concave_weight, alpha_min_robots
         self.rng = np.random.default_rng(seed)
         self._drawers = {k: Drawer(size, k) for k in ("hull", "alpha")}
         self._polys = [s.polygon for s in SHAPES.values()]
 
+    def _outline(self, allowed: np.ndarray, weight: np.ndarray) -> tuple[np.ndarray, int]:
+        """A shape's outline, or a morph between two, and the class the recipe meant (blob for bent ones)."""
+        rng = self.rng
+        r = rng.random()
+        if r < self.negative_share * 0.7 / (1 - self.negative_share * 0.3):
+            poly = _blob_polygon(rng) if rng.random() < 0.4 else _distorted(self._polys[rng.choice(allowed)], rng)
+            return poly, _BLOB_ID
+        k = int(rng.choice(allowed, p=weight))
+        if rng.random() < self.morph_share:
+            a = int(rng.choice(self._START)) if rng.random() < 0.5 else int(rng.choice(allowed))
+            return morph(self._polys[a], self._polys[k], float(rng.uniform())), k
+        return self._polys[k], k
+
+    def _on_outline_share(self) -> float:
+        """Share of robots on a shape's outline: all, most, or (as in the search's winners) a few hull robots."""
+        r = self.rng.random()
+        return 1.0 if r < 0.3 else float(self.rng.uniform(0.45, 1.0) if r < 0.7 else self.rng.uniform(0.06, 0.45))
+
     def sample(self, n: int, robots: int | None = None, contour: ContourKind | None = None) -> Sample:
-        """About `n` drawings of `robots` robots (random when None, 70 a third of the time) with one contour kind."""
+        """`n` drawings of `robots` robots (random when None, 70 a third of the time) with one contour kind."""
         rng = self.rng
         kind: ContourKind = contour or ("hull" if rng.random() < 0.5 else "alpha")
         if robots is None:
             low = max(self.robots[0], self.alpha_min_robots) if kind == "alpha" else self.robots[0]
             robots = 70 if rng.random() < 1 / 3 else int(rng.integers(low, self.robots[1], endpoint=True))
-        allowed = self._CONVEX if kind == "hull" else np.arange(len(SHAPES))
+        allowed = np.array(self._CONVEX if kind == "hull" else np.arange(len(SHAPES)))
         weight = np.array([1.0 if SHAPES[CLASSES[i]].convex else self.concave_weight for i in allowed])
         weight /= weight.sum()
-        forms, intended = [], []
-        for _ in range(n):
-            r = rng.random()
-            if r < self.negative_share * 0.3:
+        forms, scattered = [], np.zeros(n, bool)
+        for i in range(n):
+            if rng.random() < self.negative_share * 0.3:
                 forms.append(scatter(robots, rng))
-                intended.append(self._SCATTER)
+                scattered[i] = True
                 continue
-            if r < self.negative_share:
-                poly = _blob_polygon(rng) if rng.random() < 0.4 else _distorted(self._polys[rng.choice(allowed)], rng)
+            poly, meant = self._outline(allowed, weight)
+            if meant == _BLOB_ID:
                 pts = _on_and_inside(poly, robots, rng.uniform(0.15, 0.9), rng)
                 pts = pts + rng.normal(0, rng.uniform(0.0, 0.08), pts.shape)
-                intended.append(self._BLOB)
             else:
-                k = int(rng.choice(allowed, p=weight))
-                on = 1.0 if rng.random() < 0.35 else rng.uniform(0.45, 1.0)
-                pts = _on_and_inside(self._polys[k], robots, on, rng)
+                pts = _on_and_inside(poly, robots, self._on_outline_share(), rng)
                 pts = _rotate_stretch(pts, rng, 6.0, 0.07) + rng.normal(0, rng.uniform(0, 0.035), pts.shape)
-                intended.append(k)
             forms.append(place_on_canvas(pts, rng))
         formations = np.stack(forms)
-        labels = self.judge(formations, np.array(intended), kind)
-        keep = labels >= 0
-        images = self._drawers[kind].draw(formations[keep]).images.copy()
-        return Sample(images, labels[keep], formations[keep], kind)
-
-    def judge(self, formations: np.ndarray, intended: np.ndarray, kind: ContourKind) -> np.ndarray:
-        """Final labels from contour IoU; -1 marks drawings too ambiguous to use.
-
-        A shape keeps its label when its contour matches it best and well enough
-        (`MIN_IOU`); anything far from every shape is a blob; a blob that turned
-        out to be a good shape takes that shape's label. Scatters are kept as they are.
-        """
-        labels = intended.copy()
-        check = intended != self._SCATTER
-        if not check.any():
-            return labels
-        ious = contour_ious(formations[check], kind)
-        best, top = ious.argmax(1), ious.max(1)
-        want = intended[check]
-        good = (top >= MIN_IOU[best]) & ((kind == "alpha") | np.isin(best, self._CONVEX))
-        out = np.full(len(ious), -1)
-        out[(want == self._BLOB) & good] = best[(want == self._BLOB) & good]
-        out[(want != self._BLOB) & good & (best == want)] = want[(want != self._BLOB) & good & (best == want)]
-        out[top < BLOB_IOU] = self._BLOB
-        labels[check] = out
-        return labels
+        targets = np.zeros((n, len(CLASSES)), np.float32)
+        labels = np.full(n, _SCATTER_ID)
+        targets[scattered, _SCATTER_ID] = 1.0
+        if not scattered.all():  # scatters are scatters whatever their hull: the judge labels the rest
+            ious = contour_ious(formations[~scattered], kind)
+            targets[~scattered] = soft_targets(ious)
+            labels[~scattered] = hard_labels(ious)
+        images = self._drawers[kind].draw(formations).images.copy()
+        return Sample(images, targets, labels, formations, kind)

@@ -127,6 +127,16 @@ def _require_plan(rec: MissionRecord) -> Plan:
     return plan
 
 
+def _save(fig: Any, path: Path) -> Path:
+    """Lay out, write and free a figure."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def plot_record(rec: MissionRecord, out_dir: Path) -> list[Path]:
     """tracks.png (planned vs flown, show plane and top view) and errors.png; returns the files."""
     import matplotlib
@@ -155,10 +165,7 @@ def plot_record(rec: MissionRecord, out_dir: Path) -> list[Path]:
     ax_top.set(title="from above", xlabel="east (m)", ylabel="north (m)", aspect="equal")
     if len(plan.sysids) <= 20:
         ax_plane.legend(title="sysid", fontsize="small", ncols=2)
-    fig.tight_layout()
-    tracks = out_dir / "tracks.png"
-    fig.savefig(tracks, dpi=110)
-    plt.close(fig)
+    tracks = _save(fig, out_dir / "tracks.png")
 
     fig, ax = plt.subplots(figsize=(11, 4.5))
     for i, sid in enumerate(sorted(rec.setpoints)):
@@ -171,11 +178,7 @@ def plot_record(rec: MissionRecord, out_dir: Path) -> list[Path]:
     ax.set(title="tracking error (telemetry vs setpoint)", xlabel="mission time (s)", ylabel="error (m)")
     if len(rec.setpoints) <= 20:
         ax.legend(title="sysid", fontsize="small", ncols=4)
-    fig.tight_layout()
-    errors = out_dir / "errors.png"
-    fig.savefig(errors, dpi=110)
-    plt.close(fig)
-    return [tracks, errors]
+    return [tracks, _save(fig, out_dir / "errors.png")]
 
 
 def animate_record(rec: MissionRecord, out: Path, fps: float = 10.0, speed: float = 1.0) -> Path:
