@@ -42,6 +42,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--iterations", type=int, default=50)
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds run are first-seed ... first-seed + seeds - 1")
     ap.add_argument("--population", type=int, default=1600)
     ap.add_argument("--robots", type=int, default=70)
     ap.add_argument("--prompts", nargs="*", help="only these prompts (default: all nine)")
@@ -64,7 +65,7 @@ def main() -> None:
         assert true is not None
         bar = CONVEX_BAR if SHAPES[true].convex else CONCAVE_BAR
         t0 = time.perf_counter()
-        for seed in range(args.seeds):
+        for seed in range(args.first_seed, args.first_seed + args.seeds):
             t = time.perf_counter()
             params = SearchParams.scaled(args.population, iterations=args.iterations, robots=args.robots,
                                          contour=contour)
