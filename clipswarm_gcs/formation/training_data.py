@@ -294,14 +294,12 @@ class FormationData:
     _START = [list(SHAPES).index(name) for name in PREDEFINED]
 
     def __init__(self, size: int, seed: int = 0, robots: tuple[int, int] = (16, 100),
-                 negative_share: float = 0.3, morph_share: float = 0.25, concave_weight: float = 2.0,
-                 alpha_min_robots: int = 16) -> None:
-        """`morph_share`: part of the shape drawings that are morphs between two shapes (half of them
-        from a warm-start shape); `concave_weight`: how much more often a concave shape is drawn than a
-        convex one; `alpha_min_robots`: fewest robots in an alpha drawing (below ~35 an alpha contour
-        rarely keeps a concave outline)."""
+                 negative_share: float = 0.3, morph_share: float = 0.25, concave_weight: float = 2.0) -> None:
+        """`negative_share`: scatters (3 in 10) and blobs (7 in 10) together; `morph_share`: part of the
+        shape drawings that are morphs between two shapes (half of them from a warm-start shape);
+        `concave_weight`: how much more often a concave shape is drawn than a convex one."""
         self.size, self.robots, self.negative_share = size, robots, negative_share
-        self.morph_share, self.concave_weight, self.alpha_min_robots = morph_share, concave_weight, alpha_min_robots
+        self.morph_share, self.concave_weight = morph_share, concave_weight
         self.rng = np.random.default_rng(seed)
         self._drawers = {k: Drawer(size, k) for k in ("hull", "alpha")}
         self._polys = [s.polygon for s in SHAPES.values()]
@@ -309,8 +307,7 @@ class FormationData:
     def _outline(self, allowed: np.ndarray, weight: np.ndarray) -> tuple[np.ndarray, int]:
         """A shape's outline, or a morph between two, and the class the recipe meant (blob for bent ones)."""
         rng = self.rng
-        r = rng.random()
-        if r < self.negative_share * 0.7 / (1 - self.negative_share * 0.3):
+        if rng.random() < self.negative_share * 0.7 / (1 - self.negative_share * 0.3):  # blobs, given no scatter
             poly = _blob_polygon(rng) if rng.random() < 0.4 else _distorted(self._polys[rng.choice(allowed)], rng)
             return poly, _BLOB_ID
         k = int(rng.choice(allowed, p=weight))
@@ -329,8 +326,7 @@ class FormationData:
         rng = self.rng
         kind: ContourKind = contour or ("hull" if rng.random() < 0.5 else "alpha")
         if robots is None:
-            low = max(self.robots[0], self.alpha_min_robots) if kind == "alpha" else self.robots[0]
-            robots = 70 if rng.random() < 1 / 3 else int(rng.integers(low, self.robots[1], endpoint=True))
+            robots = 70 if rng.random() < 1 / 3 else int(rng.integers(*self.robots, endpoint=True))
         allowed = np.array(self._CONVEX if kind == "hull" else np.arange(len(SHAPES)))
         weight = np.array([1.0 if SHAPES[CLASSES[i]].convex else self.concave_weight for i in allowed])
         weight /= weight.sum()
