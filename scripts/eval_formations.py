@@ -9,7 +9,10 @@ or alpha where the prompt is listed with it), centres it and scales it to
 area 1, and computes its IoU with every vocabulary shape (upright). A run
 passes when the prompt's shape ranks first with IoU >= 0.88 (convex shapes)
 or >= 0.7 (concave). Prints one row per run and the time per prompt;
-`--figure` draws every final formation (failures titled in red).
+`--figure` draws every final formation (failures titled in red). Each row
+also gives the run's best score and the score of a clean drawing of the true
+shape: below it, the search did not reach the shape; above it with a low IoU,
+the search fooled the model.
 """
 
 from __future__ import annotations
@@ -26,9 +29,10 @@ from rich.table import Table
 
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers.bundled import load_bundled
-from clipswarm_gcs.formation.shapes import shape_named_in
+from clipswarm_gcs.formation.shapes import perimeter_points, shape_named_in
 from clipswarm_gcs.formation.search import SearchParams, search
 from clipswarm_gcs.formation.training_data import SHAPES, contour_ious
+from clipswarm_gcs.formation.types import CANVAS
 
 PROMPTS: tuple[tuple[str, str], ...] = (
     ("a diamond", "hull"), ("a circle outline", "hull"), ("the contour of a drop", "hull"),
@@ -56,7 +60,7 @@ def main() -> None:
     names = list(SHAPES)
     console = Console()
     table = Table(title=f"search with {scorer.id}: m {args.robots}, n {args.population}, {args.iterations} iterations")
-    for col in ("prompt", "contour", "seed", "IoU true", "best rival", "rank", "pass", "s"):
+    for col in ("prompt", "contour", "seed", "IoU true", "best rival", "rank", "pass", "score", "clean", "s"):
         table.add_column(col)
     runs, passed = [], 0
     prompts = [p for p in PROMPTS if not args.prompts or p[0] in args.prompts]
@@ -64,6 +68,7 @@ def main() -> None:
         true = shape_named_in(prompt)
         assert true is not None
         bar = CONVEX_BAR if SHAPES[true].convex else CONCAVE_BAR
+        clean = clean_score(scorer, prompt, true, args.robots, contour)
         t0 = time.perf_counter()
         for seed in range(args.first_seed, args.first_seed + args.seeds):
             t = time.perf_counter()
@@ -80,9 +85,9 @@ def main() -> None:
             dt = time.perf_counter() - t
             runs.append({"prompt": prompt, "contour": contour, "seed": seed, "true": true, "iou": own, "rank": rank,
                          "ious": {n: float(v) for n, v in zip(names, ious)}, "score": formation.score,
-                         "seconds": dt, "positions": formation.positions.tolist()})
+                         "clean_score": clean, "seconds": dt, "positions": formation.positions.tolist()})
             table.add_row(prompt, contour, str(seed), f"{own:.3f}", f"{names[rival]} {ious[rival]:.3f}", str(rank),
-                          "yes" if ok else "[red]no[/]", f"{dt:.0f}")
+                          "yes" if ok else "[red]no[/]", f"{formation.score:+.3f}", f"{clean:+.3f}", f"{dt:.0f}")
             console.print(f"{prompt!r} seed {seed}: IoU {own:.3f}, rank {rank}, rival {names[rival]} "
                           f"{ious[rival]:.3f}, {dt:.0f} s", highlight=False)
         console.print(f"  time per prompt ({args.seeds} seeds): {time.perf_counter() - t0:.0f} s", highlight=False)
@@ -93,6 +98,19 @@ def main() -> None:
         args.json.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "runs": runs}, indent=1))
     if args.figure:
         draw_runs(runs, args.seeds, args.figure)
+
+
+def clean_score(scorer, prompt: str, shape: str, robots: int, contour: str) -> float:
+    """The prompt's score for every robot evenly on the true outline, 70 % of the canvas across.
+
+    A search whose best scores below this did not reach the shape (a search
+    problem); one whose best scores above it while its IoU is low fooled the model.
+    """
+    pts = perimeter_points(SHAPES[shape].polygon, robots)
+    lo, hi = pts.min(0), pts.max(0)
+    pts = (pts - (lo + hi) / 2) * (0.7 * CANVAS / float((hi - lo).max())) + CANVAS / 2
+    scorer.set_prompt(prompt)
+    return float(scorer.score(Drawer(scorer.image_size, contour).draw(pts[None]).images.copy())[0])
 
 
 def draw_runs(runs: list[dict], seeds: int, path: Path) -> None:
