@@ -22,7 +22,7 @@ from rich.console import Console
 from rich.table import Table
 
 from clipswarm_gcs.formation.scorers.bundled import load_bundled
-from clipswarm_gcs.formation.training_data import CLASSES, SHAPES, FormationData
+from clipswarm_gcs.formation.training_data import CLASSES, SHAPES, FormationData, shape_top1
 
 
 def main() -> None:
@@ -45,10 +45,8 @@ def main() -> None:
     t0 = time.perf_counter()
     img = torch.cat([scorer.encode_images(x[i:i + 256]) for i in range(0, len(x), 256)])
     seconds = time.perf_counter() - t0
-    sims = img @ scorer.encode_texts([f"a {c}" for c in CLASSES]).T
-    pred = sims.argmax(1).numpy()
-    is_shape = y < len(SHAPES)
-    shape_pred = sims[:, : len(SHAPES)].argmax(1).numpy()
+    txt = scorer.encode_texts([f"a {c}" for c in CLASSES])
+    pred = (img @ txt.T).argmax(1).numpy()
 
     console = Console()
     table = Table(title="per class (all-class top-1)")
@@ -63,10 +61,11 @@ def main() -> None:
         confused = CLASSES[np.bincount(wrong).argmax()] if len(wrong) else ""
         table.add_row(name, str(int(sel.sum())), f"{(pred[sel] == k).mean():.3f}", confused)
     console.print(table)
-    console.print(f"drawings: {len(y)} ({is_shape.sum()} of shapes); image encoding {len(y) / seconds:.0f} images/s")
+    console.print(f"drawings: {len(y)} ({(y < len(SHAPES)).sum()} of shapes); "
+                  f"image encoding {len(y) / seconds:.0f} images/s")
     console.print(f"zero-shot top-1, all {len(CLASSES)} classes: [bold]{(pred == y).mean():.3f}[/]")
     console.print(f"zero-shot top-1, shape drawings vs the {len(SHAPES)} shape captions: "
-                  f"[bold]{(shape_pred[is_shape] == y[is_shape]).mean():.3f}[/]")
+                  f"[bold]{shape_top1(img.numpy(), txt[: len(SHAPES)].numpy(), y):.3f}[/]")
 
 
 if __name__ == "__main__":

@@ -31,7 +31,7 @@ from safetensors.torch import save_file
 
 from clipswarm_gcs.formation.scorers.bundled import CONFIG_PATH, WEIGHTS_PATH, WordTokenizer, build_model
 from clipswarm_gcs.formation.training_data import (CLASSES, SHAPES, FormationData, caption, caption_vocabulary,
-                                                   contour_ious, soft_targets)
+                                                   contour_ious, shape_top1, soft_targets)
 
 IMAGE_SIZE = 96
 MEAN = (1.0, 1.0, 1.0)  # white paper -> 0: patches without ink embed to nothing but their position
@@ -105,15 +105,13 @@ def loss_fn(model, anchors: torch.Tensor, tok: WordTokenizer, images: torch.Tens
 
 @torch.no_grad()
 def zero_shot(model, tok: WordTokenizer, images: torch.Tensor, labels: torch.Tensor) -> float:
-    """Top-1 of shape drawings (hard labels) over the shape captions "a <shape>"."""
+    """`shape_top1` of the model in training on held-out drawings."""
     model.eval()
-    keep = (labels >= 0) & (labels < len(SHAPES))
     txt = F.normalize(model.encode_text(tok([f"a {c}" for c in SHAPES])), dim=-1)
-    x = images[keep]
-    pred = torch.cat([(F.normalize(model.encode_image(to_input(x[i:i + 256])), dim=-1) @ txt.T).argmax(1)
-                      for i in range(0, len(x), 256)])
+    img = torch.cat([F.normalize(model.encode_image(to_input(images[i:i + 256])), dim=-1)
+                     for i in range(0, len(images), 256)])
     model.train()
-    return float((pred == labels[keep]).float().mean())
+    return shape_top1(img.numpy(), txt.numpy(), labels.numpy())
 
 
 def save(model, config: dict, step: int, extra: dict) -> None:
@@ -194,10 +192,13 @@ def main() -> None:
     held_y = torch.from_numpy(np.concatenate([h.labels for h in held]))
     t0 = time.time()
 
-    def run(steps: int, lr: float, tag: str, extra: tuple[np.ndarray, np.ndarray] | None = None) -> None:
-        """One schedule with a fresh optimiser; `extra` drawings (mined winners) join every batch."""
-        rng = np.random.default_rng(args.seed + len(tag))
-        loader = iter(torch.utils.data.DataLoader(Stream(args.seed + len(tag), args.batch // 2), batch_size=None,
+    def run(steps: int, lr: float, stage: int, extra: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """Stage 0 (the main run) or hardening round `stage`: one schedule with a fresh optimiser and its own
+        data stream; `extra` drawings (mined winners) join every batch."""
+        tag = f"round{stage}" if stage else "main"
+        stage_seed = args.seed + 100 * (stage + 1)
+        rng = np.random.default_rng(stage_seed)
+        loader = iter(torch.utils.data.DataLoader(Stream(stage_seed, args.batch // 2), batch_size=None,
                                                   num_workers=1, prefetch_factor=4))
         with torch.no_grad():  # a resumed model starts its anchors at its own class captions
             start = (model.encode_text(tok([f"a {c}" for c in CLASSES])) if args.resume or extra is not None
@@ -230,14 +231,14 @@ def main() -> None:
                 save(model, config, step, {"stage": tag, "held_out_top1": acc, "minutes": (time.time() - t0) / 60})
 
     if not args.resume:
-        run(args.steps, args.lr, "main")
+        run(args.steps, args.lr, 0)
     rng = np.random.default_rng(args.seed)
     mined_x = np.zeros((0, IMAGE_SIZE, IMAGE_SIZE), np.uint8)
     mined_t = np.zeros((0, len(CLASSES)), np.float32)
     for r in range(1, args.rounds + 1):
         x, t = mine(model, config, rng, args)
         mined_x, mined_t = np.concatenate([mined_x, x]), np.concatenate([mined_t, t])
-        run(args.round_steps, args.lr * 0.3, f"round{r}", (mined_x, mined_t))
+        run(args.round_steps, args.lr * 0.3, r, (mined_x, mined_t))
     print(f"done in {(time.time() - t0) / 60:.1f} min; wrote {WEIGHTS_PATH} and {CONFIG_PATH}")
 
 

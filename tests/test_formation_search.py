@@ -12,7 +12,7 @@ from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.render import Drawer, region_outline
 from clipswarm_gcs.formation.scorers.iou import IouScorer
 from clipswarm_gcs.formation.search import (SearchParams, initial_population, next_population, onto_contour,
-                                            search, selection_probabilities, spread, warm_start_formations)
+                                            search, selection_probabilities, spread, warm_start_formations, WARM_SHARE)
 from clipswarm_gcs.formation.shapes import PREDEFINED, SHAPES, mask_iou, normalize_polygon, polygon_mask
 from clipswarm_gcs.formation.types import CANVAS
 
@@ -60,13 +60,17 @@ def test_first_population_is_uniform_plus_the_warm_start():
     rng = np.random.default_rng(0)
     pop = initial_population(rng, SearchParams())
     assert pop.shape == (1600, 70, 2) and pop.min() >= 0 and pop.max() <= CANVAS
-    warm = warm_start_formations(np.random.default_rng(0), 70)
-    assert len(warm) == 40
+    count = round(WARM_SHARE * 1600)
     # each predefined formation comes first as is: its hull is that shape
     for i, name in enumerate(PREDEFINED):
-        assert hull_iou(pop[8 * i], name) > 0.95, name
+        assert hull_iou(pop[i], name) > 0.95, name
+    # turned and stretched modifications reach shapes the five do not name
+    warm = warm_start_formations(np.random.default_rng(0), 70, count)
+    assert len(warm) == count
+    assert max(hull_iou(f, "diamond") for f in warm) > 0.8
+    assert max(hull_iou(f, "square") for f in warm[10::10]) < 0.95 < hull_iou(warm[0], "square")
     # the rest is uniform over the canvas
-    rest = pop[len(warm):]
+    rest = pop[count:]
     assert abs(rest.mean() - CANVAS / 2) < 1 and rest.min() < 1 and rest.max() > CANVAS - 1
 
 

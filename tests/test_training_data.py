@@ -6,7 +6,7 @@ import numpy as np
 
 from clipswarm_gcs.formation.shapes import SHAPES, perimeter_points
 from clipswarm_gcs.formation.training_data import (BLOB, CLASSES, SCATTER, FormationData, contour_ious, hard_labels,
-                                                   morph, soft_targets)
+                                                   morph, shape_top1, soft_targets)
 
 NAMES = list(SHAPES)
 
@@ -54,3 +54,11 @@ def test_samples_carry_targets_for_every_drawing_and_scatters_stay_scatters():
     assert np.allclose(s.targets.sum(1), 1, atol=1e-5)
     scatter = s.labels == CLASSES.index(SCATTER)
     assert scatter.any() and np.all(s.targets[scatter, CLASSES.index(SCATTER)] == 1)
+
+
+def test_shape_top1_counts_only_drawings_of_shapes():
+    k = len(SHAPES)
+    text = np.eye(k + 2)[:k]  # one caption per shape
+    labels = np.array([0, 1, 2, -1, k, k + 1])  # three shapes, one dropped, a scatter, a blob
+    images = np.eye(k + 2)[[0, 2, 2, 3, 0, 0]]  # right, wrong, right; the rest must not count
+    assert shape_top1(images, text, labels) == 2 / 3

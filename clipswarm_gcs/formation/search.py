@@ -35,10 +35,12 @@ from clipswarm_gcs.formation.scorers import Scorer
 from clipswarm_gcs.formation.shapes import PREDEFINED, SHAPES, sample_formation
 from clipswarm_gcs.formation.types import CANVAS, Formation
 
-WARM_VARIANTS = 7
-"""Random modifications per predefined formation in the warm start: 5 x (1 + 7) = 40 formations."""
+WARM_SHARE = 0.2
+"""Share of the first population the warm start fills; the paper says only "some"."""
 WARM_SIZE = 0.7 * CANVAS
 """Side of the bounding box of an unmodified predefined formation, centred on the canvas."""
+WARM_STRETCH = 2.0
+"""Largest aspect ratio a warm-start modification stretches a predefined formation by."""
 
 
 @dataclass(frozen=True)
@@ -142,31 +144,42 @@ def _place(points: np.ndarray, size: float, centre: np.ndarray) -> np.ndarray:
     return (points - (lo + hi) / 2) * (size / max(float((hi - lo).max()), 1e-9)) + centre
 
 
-def warm_start_formations(rng: np.random.Generator, robots: int) -> np.ndarray:
-    """Step 1's warm start: each predefined formation as is, then `WARM_VARIANTS` random modifications.
+def warm_start_formations(rng: np.random.Generator, robots: int, count: int) -> np.ndarray:
+    """Step 1's warm start: `count` formations, each predefined one as is first, then modifications in turn.
 
     As is: every robot evenly on the outline, centred, `WARM_SIZE` across. A
     modification puts 60-100 % of the robots on the outline and the rest
     inside, jitters them, and scales (40-80 % of the canvas) and moves it.
+    Every other modification also stretches it (aspect up to `WARM_STRETCH`)
+    and turns it by any angle: the paper leaves its "random modifications"
+    open, and these put shapes the five do not name within reach of
+    Algorithm 1's small moves (a turned, stretched square is a diamond, and a
+    kite lies a few single-robot moves from one).
     """
     out = []
-    for name in PREDEFINED:
-        shape = SHAPES[name]
-        out.append(_place(sample_formation(shape, robots, rng), WARM_SIZE, np.full(2, CANVAS / 2)))
-        for _ in range(WARM_VARIANTS):
-            pts = sample_formation(shape, robots, rng, on_contour=rng.uniform(0.6, 1.0), jitter=rng.uniform(0, 0.03))
-            size = rng.uniform(0.4, 0.8) * CANVAS
-            room = (CANVAS - size) / 2
-            out.append(_place(pts, size, CANVAS / 2 + rng.uniform(-room, room, 2)))
+    for i in range(count):
+        shape = SHAPES[PREDEFINED[i % len(PREDEFINED)]]
+        if i < len(PREDEFINED):
+            out.append(_place(sample_formation(shape, robots, rng), WARM_SIZE, np.full(2, CANVAS / 2)))
+            continue
+        pts = sample_formation(shape, robots, rng, on_contour=rng.uniform(0.6, 1.0), jitter=rng.uniform(0, 0.03))
+        if (i // len(PREDEFINED)) % 2 == 0:
+            aspect = np.sqrt(WARM_STRETCH ** rng.uniform(-1, 1))
+            turn = rng.uniform(0, 2 * np.pi)
+            c, s = np.cos(turn), np.sin(turn)
+            pts = (pts * [1 / aspect, aspect]) @ np.array([[c, s], [-s, c]])
+        size = rng.uniform(0.4, 0.8) * CANVAS
+        room = (CANVAS - size) / 2
+        out.append(_place(pts, size, CANVAS / 2 + rng.uniform(-room, room, 2)))
     return np.clip(np.stack(out), 0.0, CANVAS)
 
 
 def initial_population(rng: np.random.Generator, params: SearchParams) -> np.ndarray:
-    """Step 1: n uniform formations, the first ones replaced by the warm start when enabled."""
+    """Step 1: n uniform formations, the first `WARM_SHARE` of them replaced by the warm start when enabled."""
     pop = random_formations(rng, params.population, params.robots)
     if params.warm_start:
-        warm = warm_start_formations(rng, params.robots)[: params.population]
-        pop[: len(warm)] = warm
+        count = min(params.population, max(len(PREDEFINED), round(WARM_SHARE * params.population)))
+        pop[:count] = warm_start_formations(rng, params.robots, count)
     return pop
 
 

@@ -132,6 +132,18 @@ def contour_ious(formations: np.ndarray, kind: ContourKind) -> np.ndarray:
     return inter / np.maximum(union, 1)
 
 
+def shape_top1(image_embeddings: np.ndarray, shape_text_embeddings: np.ndarray, labels: np.ndarray) -> float:
+    """Zero-shot top-1 of the drawings of shapes over one caption per shape (`SHAPES` order): the model card's bar.
+
+    Embeddings are L2-normalised rows; `labels` are hard labels (`hard_labels`),
+    of which only the shapes' count.
+    """
+    labels = np.asarray(labels)
+    is_shape = (labels >= 0) & (labels < len(SHAPES))
+    sims = np.asarray(image_embeddings)[is_shape] @ np.asarray(shape_text_embeddings).T
+    return float((sims.argmax(1) == labels[is_shape]).mean())
+
+
 _SCATTER_ID, _BLOB_ID = CLASSES.index(SCATTER), CLASSES.index(BLOB)
 
 
