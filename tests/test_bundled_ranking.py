@@ -11,7 +11,8 @@ from clipswarm_gcs.formation.shapes import SHAPES, perimeter_points
 from clipswarm_gcs.formation.training_data import CLASSES
 
 CASES = [("square", "hull"), ("triangle", "hull"), ("inverted triangle", "hull"), ("hexagon", "hull"),
-         ("diamond", "hull"), ("drop", "hull"), ("rectangle", "hull"), ("letter L", "alpha")]
+         ("diamond", "hull"), ("drop", "hull"), ("rectangle", "hull"), ("letter L", "alpha"), ("star", "alpha"),
+         ("house", "alpha"), ("cross", "alpha"), ("heart", "alpha")]
 
 
 @pytest.fixture(scope="module")

@@ -25,8 +25,8 @@ from clipswarm_gcs.formation.types import CANVAS
 ContourKind = Literal["hull", "alpha"]
 CONTOURS: tuple[str, ...] = ("hull", "alpha")
 
-ALPHA_FACTOR = 2.2
-"""Alpha-shape radius in units of the robots' even spacing over their hull (see `_kept_triangles`)."""
+ALPHA_FACTOR = 1.2
+"""Alpha-shape radius in units of the robots' even spacing over their hull (see `_alpha_complex`)."""
 
 
 @dataclass
@@ -37,25 +37,45 @@ class Drawings:
     on_contour: np.ndarray  # (n, m) bool: robot lies on the drawn contour
 
 
-def _kept_triangles(points: np.ndarray, factor: float) -> np.ndarray | None:
-    """Delaunay triangles (t, 3) of the alpha shape, or None when it degenerates to nothing.
+def _alpha_complex(points: np.ndarray, factor: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """The alpha shape's Delaunay triangles (t, 3) and bare edges (e, 2), or None when it has neither.
 
-    A triangle is kept when its circumradius is at most `factor` times the
-    spacing the robots would have if spread evenly over their convex hull, so
-    the radius follows the formation's size and robot count, not its density
-    along the outline.
+    Alpha is `factor` times the spacing the robots would have if spread evenly
+    over their convex hull, so it follows the formation's size and robot
+    count, not its density along the outline. As in Edelsbrunner's alpha
+    complex, a triangle belongs when its circumradius is at most alpha, and an
+    edge on its own when half its length is and its diametral circle is empty
+    (no triangle beside it has an obtuse angle facing it). Without the bare
+    edges a ring of robots, which is how every clean outline looks, would
+    have no triangles and draw as scattered fragments.
     """
     try:
-        simp = Delaunay(points).simplices
+        tri = Delaunay(points)
     except QhullError:
         return None
-    a, b, c = (points[simp[:, i]] for i in range(3))
-    la, lb, lc = np.linalg.norm(b - c, axis=1), np.linalg.norm(c - a, axis=1), np.linalg.norm(a - b, axis=1)
-    cross = np.abs((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
-    circumradius = la * lb * lc / np.maximum(2 * cross, 1e-12)
-    spacing = np.sqrt(cross.sum() / 2 / len(points))  # the triangulation covers the hull
-    keep = circumradius <= factor * spacing
-    return simp[keep] if keep.any() else None
+    simp, across = tri.simplices, tri.neighbors  # across[t, j]: the triangle beyond the edge facing vertex j
+    # slot j of a triangle: its vertex j and the edge facing it (vertices j+1, j+2)
+    ends = np.stack([np.roll(simp, -1, axis=1), np.roll(simp, -2, axis=1)], axis=-1)  # (t, 3, 2)
+    corner, p1, p2 = points[simp], points[ends[..., 0]], points[ends[..., 1]]
+    facing = np.linalg.norm(p2 - p1, axis=-1)  # (t, 3) length of the edge facing each vertex
+    obtuse = ((p1 - corner) * (p2 - corner)).sum(-1) < 0
+    u, v = p1[:, 0] - corner[:, 0], p2[:, 0] - corner[:, 0]
+    cross = np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])
+    circumradius = facing.prod(axis=1) / np.maximum(2 * cross, 1e-12)
+    alpha = factor * np.sqrt(cross.sum() / 2 / len(points))  # the triangulation covers the hull
+    keep = circumradius <= alpha
+
+    t, j = np.nonzero((across < 0) | (across > np.arange(len(simp))[:, None]))  # every edge once
+    beyond = across[t, j]
+    shared = beyond >= 0
+    o = np.where(shared, beyond, t)
+    jo = (across[o] == t[:, None]).argmax(axis=1)  # the same edge's slot in the triangle beyond
+    attached = obtuse[t, j] | (shared & obtuse[o, jo])
+    bare = (facing[t, j] <= 2 * alpha) & ~attached & ~keep[t] & ~(shared & keep[o])
+    edges = ends[t[bare], j[bare]]
+    if not keep.any() and not len(edges):
+        return None
+    return simp[keep], edges
 
 
 def _hull_loop(points: np.ndarray) -> np.ndarray:
@@ -74,12 +94,16 @@ def region_outline(px: np.ndarray, size: int, kind: ContourKind,
     """
     fixed = np.round(px * 16).astype(np.int32)
     region = np.zeros((size, size), np.uint8)
-    tris = None if kind == "hull" else _kept_triangles(px, factor)
-    if tris is None:
+    complex_ = None if kind == "hull" else _alpha_complex(px, factor)
+    if complex_ is None:
         outlines = [fixed[_hull_loop(px)]]
         cv2.fillPoly(region, outlines, 1, shift=4)
         return region, outlines
-    cv2.fillPoly(region, list(fixed[tris]), 1, shift=4)
+    triangles, edges = complex_
+    if len(triangles):
+        cv2.fillPoly(region, list(fixed[triangles]), 1, shift=4)
+    if len(edges):
+        cv2.polylines(region, list(fixed[edges]), False, 1, 1, shift=4)
     contours, _ = cv2.findContours(region, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     cv2.drawContours(region, contours, -1, 1, cv2.FILLED)
     return region, [c.reshape(-1, 2) * 16 for c in contours]

@@ -1,0 +1,46 @@
+"""The drawer's contours: a hull, or an alpha shape that follows concave outlines, drawn robots and all."""
+
+import numpy as np
+import pytest
+
+from clipswarm_gcs.formation.render import Drawer
+from clipswarm_gcs.formation.search import _place
+from clipswarm_gcs.formation.shapes import SHAPES, sample_formation
+from clipswarm_gcs.formation.training_data import contour_ious
+
+NAMES = list(SHAPES)
+
+
+def _ring(name: str, robots: int = 70, on_contour: float = 1.0, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return _place(sample_formation(SHAPES[name], robots, rng, on_contour=on_contour), 70.0, np.full(2, 50.0))
+
+
+@pytest.mark.parametrize("name", ["star", "house", "cross", "letter T", "crescent"])
+@pytest.mark.parametrize("on_contour", [1.0, 0.4])
+def test_alpha_contour_of_robots_on_a_concave_outline_is_that_outline(name, on_contour):
+    """A hollow ring (every robot on the outline, as every warm start and clean drawing is) has no
+    small Delaunay triangles; its alpha shape is its edges, so it must still draw as the polygon."""
+    ious = contour_ious(_ring(name, on_contour=on_contour)[None], "alpha")[0]
+    hull = contour_ious(_ring(name, on_contour=on_contour)[None], "hull")[0]
+    print(f"{name} ({on_contour:.0%} on the outline): alpha IoU {ious[NAMES.index(name)]:.3f}, "
+          f"hull IoU {hull[NAMES.index(name)]:.3f}")
+    assert NAMES[int(ious.argmax())] == name
+    assert ious[NAMES.index(name)] > max(0.8, hull[NAMES.index(name)])
+
+
+def test_every_robot_of_a_ring_is_on_its_alpha_contour_and_interior_robots_are_not():
+    ring = _ring("star")
+    inside = _place(np.random.default_rng(1).normal(0, 0.05, (10, 2)), 5.0, np.full(2, 50.0))
+    drawings = Drawer(96, "alpha").draw(np.concatenate([ring, inside])[None])
+    assert drawings.on_contour[0, :70].mean() > 0.95
+    assert not drawings.on_contour[0, 70:].any()
+    assert (drawings.images[0] == 0).mean() > 0.02  # ink: outline and dots
+
+
+def test_robots_far_apart_draw_as_their_hull():
+    """Three robots have no alpha shape at any radius smaller than their spread: the drawer falls back to the hull."""
+    three = np.array([[[10.0, 10.0], [90.0, 10.0], [50.0, 90.0]]])
+    alpha, hull = Drawer(96, "alpha").draw(three), Drawer(96, "hull").draw(three)
+    assert alpha.on_contour.all() and hull.on_contour.all()
+    np.testing.assert_array_equal(alpha.images, hull.images)
