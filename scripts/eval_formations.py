@@ -8,7 +8,8 @@ defaults unless overridden), then takes the final formation's contour (hull,
 or alpha where the prompt is listed with it), centres it and scales it to
 area 1, and computes its IoU with every vocabulary shape (upright). A run
 passes when the prompt's shape ranks first with IoU >= 0.88 (convex shapes)
-or >= 0.7 (concave). Prints one row per run and the time per prompt;
+or >= 0.7 (concave). Prints every run's IoU with every shape as it ends, a
+table of all runs and the time per prompt;
 `--figure` draws every final formation (failures titled in red). Each row
 also gives the run's best score and the score of a clean drawing of the true
 shape: below it, the search did not reach the shape; above it with a low IoU,
@@ -90,6 +91,8 @@ def main() -> None:
                           "yes" if ok else "[red]no[/]", f"{formation.score:+.3f}", f"{clean:+.3f}", f"{dt:.0f}")
             console.print(f"{prompt!r} seed {seed}: IoU {own:.3f}, rank {rank}, rival {names[rival]} "
                           f"{ious[rival]:.3f}, {dt:.0f} s", highlight=False)
+            console.print("  IoU with every shape: " + ", ".join(f"{names[j]} {ious[j]:.3f}" for j in order),
+                          highlight=False, soft_wrap=True)
         console.print(f"  time per prompt ({args.seeds} seeds): {time.perf_counter() - t0:.0f} s", highlight=False)
     console.print(table)
     console.print(f"passed {passed} of {len(runs)} runs (true shape first, IoU >= {CONVEX_BAR} convex / "
