@@ -28,6 +28,7 @@ from typing import Any
 from time import perf_counter
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.render import CONTOURS, ContourKind, Drawer, region_outline
@@ -253,34 +254,34 @@ def spread(formations: np.ndarray, spacing: float, rounds: int = 30) -> np.ndarr
     show size and refuses it when two points land closer than the minimum
     separation, so the search keeps its formations flyable (an extension of
     Algorithm 1; spacing 0 is the paper). Each round moves both robots of a
-    too-close pair apart by half the shortfall (and 1 % more, so that pushes settle); coincident robots separate
-    along a fixed direction, so the result stays deterministic. Vectorised
-    over formations, in chunks that bound the (chunk, m, m) pair arrays.
+    too-close pair apart by half the shortfall (and 1 % more, so that pushes
+    settle); coincident robots separate along a fixed direction, so the result
+    stays deterministic. Close pairs come from a k-d tree per formation: few
+    robots are ever close, so this costs far less than all m^2 pairs.
     """
     n, m, _ = formations.shape
     if spacing <= 0 or m < 2:
         return formations
-    eye = np.eye(m, dtype=bool)
-    tie = np.stack([np.cos(np.arange(m)), np.sin(np.arange(m))], axis=1)
-    tie = tie[:, None, :] - tie[None, :, :]  # (m, m, 2): direction for coincident robots
-    chunk = max(1, 2_000_000 // (m * m))
-    for lo in range(0, n, chunk):
-        todo = np.arange(lo, min(n, lo + chunk))
+    tie = np.stack([np.cos(np.arange(m)), np.sin(np.arange(m))], axis=1)  # direction for coincident robots
+    for f in formations:
         for _ in range(rounds):
-            f = formations[todo]
-            gap = spacing * np.ptp(f, axis=1).max(axis=1)
-            diff = f[:, :, None, :] - f[:, None, :, :]
-            dist = np.linalg.norm(diff, axis=-1)
-            dist[:, eye] = np.inf
-            short = np.clip(gap[:, None, None] - dist, 0.0, None)
-            close = short.max(axis=(1, 2)) > 0
+            gap = spacing * float(np.ptp(f, axis=0).max())
+            pairs = cKDTree(f).query_pairs(gap, output_type="ndarray")
+            if not len(pairs):
+                break
+            i, j = pairs[:, 0], pairs[:, 1]
+            diff = f[i] - f[j]
+            dist = np.linalg.norm(diff, axis=1)
+            close = dist < gap
             if not close.any():
                 break
-            todo, f, diff, dist, short = todo[close], f[close], diff[close], dist[close], short[close]
-            gap = gap[close]
-            unit = np.where((dist > 1e-12)[..., None], diff / np.maximum(dist, 1e-12)[..., None], tie)
-            push = np.where(short > 0, short + 0.01 * gap[:, None, None], 0.0)  # 1 % past, so pushes settle
-            formations[todo] = np.clip(f + 0.5 * (push[..., None] * unit).sum(axis=2), 0.0, CANVAS)
+            i, j, diff, dist = i[close], j[close], diff[close], dist[close]
+            unit = np.where((dist > 1e-12)[:, None], diff / np.maximum(dist, 1e-12)[:, None], tie[i] - tie[j])
+            push = 0.5 * ((gap - dist) + 0.01 * gap)[:, None] * unit
+            delta = np.zeros_like(f)
+            np.add.at(delta, i, push)
+            np.add.at(delta, j, -push)
+            np.clip(f + delta, 0.0, CANVAS, out=f)
     return formations
 
 
