@@ -259,7 +259,7 @@ def spread(formations: np.ndarray, spacing: float, rounds: int = 30) -> np.ndarr
     stays deterministic. Close pairs come from a k-d tree per formation: few
     robots are ever close, so this costs far less than all m^2 pairs.
     """
-    n, m, _ = formations.shape
+    m = formations.shape[1]
     if spacing <= 0 or m < 2:
         return formations
     tie = np.stack([np.cos(np.arange(m)), np.sin(np.arange(m))], axis=1)  # direction for coincident robots
@@ -267,8 +267,6 @@ def spread(formations: np.ndarray, spacing: float, rounds: int = 30) -> np.ndarr
         for _ in range(rounds):
             gap = spacing * float(np.ptp(f, axis=0).max())
             pairs = cKDTree(f).query_pairs(gap, output_type="ndarray")
-            if not len(pairs):
-                break
             i, j = pairs[:, 0], pairs[:, 1]
             diff = f[i] - f[j]
             dist = np.linalg.norm(diff, axis=1)
