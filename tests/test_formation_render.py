@@ -21,8 +21,8 @@ def _ring(name: str, robots: int = 70, on_contour: float = 1.0, seed: int = 0) -
 def test_alpha_contour_of_robots_on_a_concave_outline_is_that_outline(name, on_contour):
     """A hollow ring (every robot on the outline, as every warm start and clean drawing is) has no
     small Delaunay triangles; its alpha shape is its edges, so it must still draw as the polygon."""
-    ious = contour_ious(_ring(name, on_contour=on_contour)[None], "alpha")[0]
-    hull = contour_ious(_ring(name, on_contour=on_contour)[None], "hull")[0]
+    ring = _ring(name, on_contour=on_contour)[None]
+    ious, hull = contour_ious(ring, "alpha")[0], contour_ious(ring, "hull")[0]
     print(f"{name} ({on_contour:.0%} on the outline): alpha IoU {ious[NAMES.index(name)]:.3f}, "
           f"hull IoU {hull[NAMES.index(name)]:.3f}")
     assert NAMES[int(ious.argmax())] == name
