@@ -30,8 +30,8 @@ from rich.table import Table
 
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers.bundled import load_bundled
-from clipswarm_gcs.formation.shapes import perimeter_points, shape_named_in
-from clipswarm_gcs.formation.search import SearchParams, _place, search
+from clipswarm_gcs.formation.shapes import perimeter_points, place, shape_named_in
+from clipswarm_gcs.formation.search import SearchParams, search
 from clipswarm_gcs.formation.training_data import SHAPES, contour_ious
 from clipswarm_gcs.formation.types import CANVAS
 
@@ -109,7 +109,7 @@ def clean_score(scorer, prompt: str, shape: str, robots: int, contour: str) -> f
     A search whose best scores below this did not reach the shape (a search
     problem); one whose best scores above it while its IoU is low fooled the model.
     """
-    pts = _place(perimeter_points(SHAPES[shape].polygon, robots), 0.7 * CANVAS, np.full(2, CANVAS / 2))
+    pts = place(perimeter_points(SHAPES[shape].polygon, robots), 0.7 * CANVAS, np.full(2, CANVAS / 2))
     scorer.set_prompt(prompt)
     return float(scorer.score(Drawer(scorer.image_size, contour).draw(pts[None]).images.copy())[0])
 

@@ -7,7 +7,7 @@ import pytest
 
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers.bundled import load_bundled
-from clipswarm_gcs.formation.shapes import SHAPES, perimeter_points
+from clipswarm_gcs.formation.shapes import SHAPES, perimeter_points, place
 from clipswarm_gcs.formation.training_data import CLASSES
 
 CASES = [("square", "hull"), ("triangle", "hull"), ("inverted triangle", "hull"), ("hexagon", "hull"),
@@ -21,9 +21,7 @@ def scorer():
 
 
 def _render(scorer, name: str, contour: str) -> np.ndarray:
-    pts = perimeter_points(SHAPES[name].polygon, 70)
-    lo, hi = pts.min(0), pts.max(0)
-    pts = (pts - (lo + hi) / 2) * (70 / (hi - lo).max()) + 50
+    pts = place(perimeter_points(SHAPES[name].polygon, 70), 70.0, np.full(2, 50.0))
     return Drawer(scorer.image_size, contour).draw(pts[None]).images.copy()
 
 

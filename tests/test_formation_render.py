@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from clipswarm_gcs.formation.render import Drawer
-from clipswarm_gcs.formation.search import _place
-from clipswarm_gcs.formation.shapes import SHAPES, sample_formation
+from clipswarm_gcs.formation.shapes import SHAPES, place, sample_formation
 from clipswarm_gcs.formation.training_data import contour_ious
 
 NAMES = list(SHAPES)
@@ -13,7 +12,7 @@ NAMES = list(SHAPES)
 
 def _ring(name: str, robots: int = 70, on_contour: float = 1.0, seed: int = 0) -> np.ndarray:
     rng = np.random.default_rng(seed)
-    return _place(sample_formation(SHAPES[name], robots, rng, on_contour=on_contour), 70.0, np.full(2, 50.0))
+    return place(sample_formation(SHAPES[name], robots, rng, on_contour=on_contour), 70.0, np.full(2, 50.0))
 
 
 @pytest.mark.parametrize("name", ["star", "house", "cross", "letter T", "crescent"])
@@ -31,7 +30,7 @@ def test_alpha_contour_of_robots_on_a_concave_outline_is_that_outline(name, on_c
 
 def test_every_robot_of_a_ring_is_on_its_alpha_contour_and_interior_robots_are_not():
     ring = _ring("star")
-    inside = _place(np.random.default_rng(1).normal(0, 0.05, (10, 2)), 5.0, np.full(2, 50.0))
+    inside = place(np.random.default_rng(1).normal(0, 0.05, (10, 2)), 5.0, np.full(2, 50.0))
     drawings = Drawer(96, "alpha").draw(np.concatenate([ring, inside])[None])
     assert drawings.on_contour[0, :70].mean() > 0.95
     assert not drawings.on_contour[0, 70:].any()

@@ -14,6 +14,7 @@ from clipswarm_gcs.formation.scorers.iou import IouScorer
 from clipswarm_gcs.formation.search import (SearchParams, initial_population, next_population, onto_contour,
                                             search, selection_probabilities, spread, warm_start_formations, WARM_SHARE)
 from clipswarm_gcs.formation.shapes import PREDEFINED, SHAPES, mask_iou, normalize_polygon, polygon_mask
+from clipswarm_gcs.formation.training_data import contour_ious
 from clipswarm_gcs.formation.types import CANVAS
 
 QUARTER = SearchParams(robots=20, iterations=30, population=400, best=10, sampled=62, interior=5, random=58,
@@ -68,7 +69,11 @@ def test_first_population_is_uniform_plus_the_warm_start():
     warm = warm_start_formations(np.random.default_rng(0), 70, count)
     assert len(warm) == count
     assert max(hull_iou(f, "diamond") for f in warm) > 0.8
-    assert max(hull_iou(f, "square") for f in warm[10::10]) < 0.95 < hull_iou(warm[0], "square")
+    assert max(hull_iou(f, "square") for f in warm[10::15]) < 0.95 < hull_iou(warm[0], "square")
+    # dented ones reach concave shapes: only they draw (alpha contour) anything close to a star
+    dented = np.array([i >= 15 and (i // 5) % 3 == 0 for i in range(count)])
+    star = contour_ious(warm, "alpha")[:, list(SHAPES).index("star")]
+    assert star[dented].max() > 0.7 > star[~dented].max()
     # the rest is uniform over the canvas
     rest = pop[count:]
     assert abs(rest.mean() - CANVAS / 2) < 1 and rest.min() < 1 and rest.max() > CANVAS - 1

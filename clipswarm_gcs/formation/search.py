@@ -33,15 +33,19 @@ from scipy.spatial import cKDTree
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.render import CONTOURS, ContourKind, Drawer, region_outline
 from clipswarm_gcs.formation.scorers import Scorer
-from clipswarm_gcs.formation.shapes import PREDEFINED, SHAPES, sample_formation
+from clipswarm_gcs.formation.shapes import PREDEFINED, SHAPES, place, sample_formation
 from clipswarm_gcs.formation.types import CANVAS, Formation
 
-WARM_SHARE = 0.2
+WARM_SHARE = 0.3
 """Share of the first population the warm start fills; the paper says only "some"."""
 WARM_SIZE = 0.7 * CANVAS
 """Side of the bounding box of an unmodified predefined formation, centred on the canvas."""
 WARM_STRETCH = 2.0
 """Largest aspect ratio a warm-start modification stretches a predefined formation by."""
+WARM_LOBES = (3, 8)
+"""Fewest and most notches a dented warm-start formation has."""
+WARM_DENT = (0.3, 0.65)
+"""Shallowest and deepest notch of a dented warm-start formation, as a share of the radius."""
 
 
 @dataclass(frozen=True)
@@ -139,10 +143,19 @@ def random_formations(rng: np.random.Generator, count: int, robots: int) -> np.n
     return rng.uniform(0.0, CANVAS, (count, robots, 2))
 
 
-def _place(points: np.ndarray, size: float, centre: np.ndarray) -> np.ndarray:
-    """Shape-unit points scaled so their bounding box's longer side is `size`, centred on `centre`."""
-    lo, hi = points.min(axis=0), points.max(axis=0)
-    return (points - (lo + hi) / 2) * (size / max(float((hi - lo).max()), 1e-9)) + centre
+def dent(pts: np.ndarray, rng: np.random.Generator, lobes: tuple[int, int] = WARM_LOBES,
+         depth: tuple[float, float] = WARM_DENT) -> np.ndarray:
+    """Pull points towards their centroid in `lobes` evenly spaced notches: a convex outline becomes a star.
+
+    The radius is scaled by 1 - d * w(angle), w a triangle wave with k
+    periods, 0 at the lobes' tips and 1 mid-notch (k and d drawn from the
+    given ranges, the phase uniform). Scaling along rays keeps interior
+    points inside the dented outline of a star-shaped one.
+    """
+    k, d = rng.integers(lobes[0], lobes[1] + 1), rng.uniform(*depth)
+    c = pts.mean(axis=0)
+    u = (k * np.arctan2(*(pts - c).T[::-1]) / (2 * np.pi) + rng.uniform()) % 1.0
+    return c + (pts - c) * (1 - d * (1 - np.abs(2 * u - 1)))[:, None]
 
 
 def warm_start_formations(rng: np.random.Generator, robots: int, count: int) -> np.ndarray:
@@ -151,27 +164,32 @@ def warm_start_formations(rng: np.random.Generator, robots: int, count: int) -> 
     As is: every robot evenly on the outline, centred, `WARM_SIZE` across. A
     modification puts 60-100 % of the robots on the outline and the rest
     inside, jitters them, and scales (40-80 % of the canvas) and moves it.
-    Every other modification also stretches it (aspect up to `WARM_STRETCH`)
-    and turns it by any angle: the paper leaves its "random modifications"
-    open, and these put shapes the five do not name within reach of
-    Algorithm 1's small moves (a turned, stretched square is a diamond, and a
-    kite lies a few single-robot moves from one).
+    Of every three rounds of modifications one keeps the shape, one also
+    stretches it (aspect up to `WARM_STRETCH`) and turns it by any angle,
+    and one dents it into a star-like outline (`dent`). The paper leaves its
+    "random modifications" open; these put shapes the five do not name
+    within reach of Algorithm 1's small moves: a turned, stretched square is
+    a diamond and a kite lies a few single-robot moves from one, while a
+    concave outline is many moves of many robots from any convex one.
     """
     out = []
     for i in range(count):
         shape = SHAPES[PREDEFINED[i % len(PREDEFINED)]]
         if i < len(PREDEFINED):
-            out.append(_place(sample_formation(shape, robots, rng), WARM_SIZE, np.full(2, CANVAS / 2)))
+            out.append(place(sample_formation(shape, robots, rng), WARM_SIZE, np.full(2, CANVAS / 2)))
             continue
         pts = sample_formation(shape, robots, rng, on_contour=rng.uniform(0.6, 1.0), jitter=rng.uniform(0, 0.03))
-        if (i // len(PREDEFINED)) % 2 == 0:
+        kind = (i // len(PREDEFINED)) % 3
+        if kind == 2:
             aspect = np.sqrt(WARM_STRETCH ** rng.uniform(-1, 1))
             turn = rng.uniform(0, 2 * np.pi)
             c, s = np.cos(turn), np.sin(turn)
             pts = (pts * [1 / aspect, aspect]) @ np.array([[c, s], [-s, c]])
+        elif kind == 0:
+            pts = dent(pts, rng)
         size = rng.uniform(0.4, 0.8) * CANVAS
         room = (CANVAS - size) / 2
-        out.append(_place(pts, size, CANVAS / 2 + rng.uniform(-room, room, 2)))
+        out.append(place(pts, size, CANVAS / 2 + rng.uniform(-room, room, 2)))
     return np.clip(np.stack(out), 0.0, CANVAS)
 
 

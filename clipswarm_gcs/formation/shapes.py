@@ -192,6 +192,12 @@ PREDEFINED = ("square", "triangle", "circle", "inverted triangle", "hexagon")
 """The paper's warm-start formations (Algorithm 1, step 1)."""
 
 
+def place(points: np.ndarray, size: float, centre: np.ndarray) -> np.ndarray:
+    """Shape-unit points scaled so their bounding box's longer side is `size`, centred on `centre`: onto the canvas."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    return (points - (lo + hi) / 2) * (size / max(float((hi - lo).max()), 1e-9)) + centre
+
+
 def perimeter_points(poly: np.ndarray, count: int, offset: float = 0.0) -> np.ndarray:
     """`count` points evenly spaced by arc length along a closed polygon, starting `offset` (0..1) in."""
     closed = np.vstack([poly, poly[:1]])

@@ -27,7 +27,7 @@ import numpy as np
 
 from clipswarm_gcs.formation.render import ContourKind, Drawer, contour_mask, region_outline
 from clipswarm_gcs.formation.shapes import (PREDEFINED, SHAPES, interior_points, words, normalize_polygon,
-                                            perimeter_points, polygon_mask)
+                                            perimeter_points, place, polygon_mask)
 from clipswarm_gcs.formation.types import CANVAS
 
 SCATTER, BLOB = "random scatter", "irregular blob"
@@ -246,9 +246,7 @@ def _rotate_stretch(pts: np.ndarray, rng: np.random.Generator, max_deg: float, m
 
 def place_on_canvas(pts: np.ndarray, rng: np.random.Generator, canvas: float = CANVAS) -> np.ndarray:
     """Scale and move a shape-unit point set to a random size and position that fits the canvas."""
-    lo, hi = pts.min(0), pts.max(0)
-    half = rng.uniform(0.2, 0.48) * canvas
-    scaled = (pts - (lo + hi) / 2) * (2 * half / max(float((hi - lo).max()), 1e-9))
+    scaled = place(pts, 2 * rng.uniform(0.2, 0.48) * canvas, np.zeros(2))
     ext = np.ptp(scaled, axis=0) / 2
     room = np.maximum(canvas / 2 - ext - 1.0, 0)
     centre = canvas / 2 + rng.uniform(-room, room)
