@@ -145,11 +145,11 @@ def random_formations(rng: np.random.Generator, count: int, robots: int) -> np.n
 
 def dent(pts: np.ndarray, rng: np.random.Generator, lobes: tuple[int, int] = WARM_LOBES,
          depth: tuple[float, float] = WARM_DENT) -> np.ndarray:
-    """Pull points towards their centroid in `lobes` evenly spaced notches: a convex outline becomes a star.
+    """Pull points towards their centroid at k evenly spaced notches: a convex outline becomes a star.
 
     The radius is scaled by 1 - d * w(angle), w a triangle wave with k
-    periods, 0 at the lobes' tips and 1 mid-notch (k and d drawn from the
-    given ranges, the phase uniform). Scaling along rays keeps interior
+    periods, 0 at the lobes' tips and 1 mid-notch (k drawn from `lobes`, d
+    from `depth`, both inclusive ranges; the phase uniform). Scaling along rays keeps interior
     points inside the dented outline of a star-shaped one.
     """
     k, d = rng.integers(lobes[0], lobes[1] + 1), rng.uniform(*depth)
