@@ -12,8 +12,9 @@ from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.render import Drawer, region_outline
 from clipswarm_gcs.formation.scorers.iou import IouScorer
 from clipswarm_gcs.formation.search import (SearchParams, initial_population, next_population, onto_contour,
-                                            search, selection_probabilities, spread, warm_start_formations, WARM_SHARE)
-from clipswarm_gcs.formation.shapes import PREDEFINED, SHAPES, mask_iou, normalize_polygon, polygon_mask
+                                            search, selection_probabilities, spread, warm_kind, warm_start_formations,
+                                            WARM_SHARE)
+from clipswarm_gcs.formation.shapes import PREDEFINED, SHAPES
 from clipswarm_gcs.formation.training_data import contour_ious
 from clipswarm_gcs.formation.types import CANVAS
 
@@ -22,10 +23,9 @@ QUARTER = SearchParams(robots=20, iterations=30, population=400, best=10, sample
 """Table 1 at a quarter of its population (alter_best still makes 22 per best formation), from a random start."""
 
 
-def hull_iou(positions: np.ndarray, shape: str) -> float:
-    """IoU of a formation's convex hull with a vocabulary outline, both centred and scaled to area 1."""
-    hull = cv2.convexHull(positions.astype(np.float32)).reshape(-1, 2).astype(float)
-    return mask_iou(polygon_mask(normalize_polygon(hull)), polygon_mask(SHAPES[shape].polygon))
+def hull_iou(formations: np.ndarray, shape: str) -> np.ndarray:
+    """IoU of each formation's convex hull with a vocabulary outline (`contour_ious`'s column)."""
+    return contour_ious(formations, "hull")[:, list(SHAPES).index(shape)]
 
 
 def test_defaults_are_table_1():
@@ -64,14 +64,16 @@ def test_first_population_is_uniform_plus_the_warm_start():
     count = round(WARM_SHARE * 1600)
     # each predefined formation comes first as is: its hull is that shape
     for i, name in enumerate(PREDEFINED):
-        assert hull_iou(pop[i], name) > 0.95, name
-    # turned and stretched modifications reach shapes the five do not name
+        assert hull_iou(pop[i], name)[0] > 0.95, name
     warm = warm_start_formations(np.random.default_rng(0), 70, count)
-    assert len(warm) == count
-    assert max(hull_iou(f, "diamond") for f in warm) > 0.8
-    assert max(hull_iou(f, "square") for f in warm[10::15]) < 0.95 < hull_iou(warm[0], "square")
+    kinds = np.array([warm_kind(i) for i in range(count)])
+    assert len(warm) == count and set(kinds) == {"as is", "dent", "keep", "turn"}
+    # turned and stretched modifications reach shapes the five do not name, and are no longer upright squares
+    turned = kinds == "turn"
+    assert hull_iou(warm[turned], "diamond").max() > 0.9 > hull_iou(warm[~turned], "diamond").max()
+    assert hull_iou(warm[turned & (np.arange(count) % 5 == 0)], "square").max() < 0.95
     # dented ones reach concave shapes: only they draw (alpha contour) anything close to a star
-    dented = np.array([i >= 15 and (i // 5) % 3 == 0 for i in range(count)])
+    dented = kinds == "dent"
     star = contour_ious(warm, "alpha")[:, list(SHAPES).index("star")]
     assert star[dented].max() > 0.7 > star[~dented].max()
     # the rest is uniform over the canvas
@@ -138,7 +140,7 @@ def test_onto_contour_moves_interior_robots_onto_the_hull():
 @pytest.mark.parametrize("shape", ["square", "triangle"])
 def test_search_finds_the_known_optimum_from_a_random_start(shape):
     found = search(f"a {shape}", IouScorer(), QUARTER, seed=0)
-    iou = hull_iou(found.positions, shape)
+    iou = hull_iou(found.positions[None], shape)[0]
     history = " ".join(f"{h:.3f}" for h in found.history[::5])
     print(f"\n{shape}: m=20, 30 iterations, n=400, random start: hull IoU {iou:.3f} "
           f"(scorer {found.score:.3f}); best every 5 iterations: {history}")

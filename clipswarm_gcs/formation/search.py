@@ -46,6 +46,8 @@ WARM_LOBES = (3, 8)
 """Fewest and most notches a dented warm-start formation has."""
 WARM_DENT = (0.3, 0.65)
 """Shallowest and deepest notch of a dented warm-start formation, as a share of the radius."""
+WARM_KINDS = ("dent", "keep", "turn")
+"""The warm start's modifications, one round of the five predefined shapes each, in turn."""
 
 
 @dataclass(frozen=True)
@@ -149,13 +151,22 @@ def dent(pts: np.ndarray, rng: np.random.Generator, lobes: tuple[int, int] = WAR
 
     The radius is scaled by 1 - d * w(angle), w a triangle wave with k
     periods, 0 at the lobes' tips and 1 mid-notch (k drawn from `lobes`, d
-    from `depth`, both inclusive ranges; the phase uniform). Scaling along rays keeps interior
-    points inside the dented outline of a star-shaped one.
+    from `depth`, both inclusive ranges). One lobe points straight up, as
+    people draw a star; a turned star is far from an upright one in many
+    robots' moves, and the search is asked for upright shapes. Scaling along
+    rays keeps interior points inside the dented outline of a star-shaped one.
     """
     k, d = rng.integers(lobes[0], lobes[1] + 1), rng.uniform(*depth)
     c = pts.mean(axis=0)
-    u = (k * np.arctan2(*(pts - c).T[::-1]) / (2 * np.pi) + rng.uniform()) % 1.0
+    u = (k * np.arctan2(*(pts - c).T[::-1]) / (2 * np.pi) - k / 4) % 1.0
     return c + (pts - c) * (1 - d * (1 - np.abs(2 * u - 1)))[:, None]
+
+
+def warm_kind(i: int) -> str:
+    """What `warm_start_formations` makes its i-th formation: "as is" or one of `WARM_KINDS`."""
+    if i < len(PREDEFINED):
+        return "as is"
+    return WARM_KINDS[(i // len(PREDEFINED)) % len(WARM_KINDS)]
 
 
 def warm_start_formations(rng: np.random.Generator, robots: int, count: int) -> np.ndarray:
@@ -164,28 +175,29 @@ def warm_start_formations(rng: np.random.Generator, robots: int, count: int) -> 
     As is: every robot evenly on the outline, centred, `WARM_SIZE` across. A
     modification puts 60-100 % of the robots on the outline and the rest
     inside, jitters them, and scales (40-80 % of the canvas) and moves it.
-    Of every three rounds of modifications one keeps the shape, one also
-    stretches it (aspect up to `WARM_STRETCH`) and turns it by any angle,
-    and one dents it into a star-like outline (`dent`). The paper leaves its
-    "random modifications" open; these put shapes the five do not name
-    within reach of Algorithm 1's small moves: a turned, stretched square is
-    a diamond and a kite lies a few single-robot moves from one, while a
-    concave outline is many moves of many robots from any convex one.
+    Rounds of modifications take `WARM_KINDS` in turn: "dent" makes a
+    star-like outline (`dent`), "keep" keeps the shape, "turn" turns it by any
+    angle and then stretches it along the canvas axes (aspect up to
+    `WARM_STRETCH`). The paper leaves its "random modifications" open; these
+    put shapes the five do not name within reach of Algorithm 1's small
+    moves: a square turned 45 degrees and stretched upright is a diamond, and
+    a kite lies a few single-robot moves from one, while a concave outline is
+    many moves of many robots from any convex one.
     """
     out = []
     for i in range(count):
         shape = SHAPES[PREDEFINED[i % len(PREDEFINED)]]
-        if i < len(PREDEFINED):
+        kind = warm_kind(i)
+        if kind == "as is":
             out.append(place(sample_formation(shape, robots, rng), WARM_SIZE, np.full(2, CANVAS / 2)))
             continue
         pts = sample_formation(shape, robots, rng, on_contour=rng.uniform(0.6, 1.0), jitter=rng.uniform(0, 0.03))
-        kind = (i // len(PREDEFINED)) % 3
-        if kind == 2:
+        if kind == "turn":
             aspect = np.sqrt(WARM_STRETCH ** rng.uniform(-1, 1))
             turn = rng.uniform(0, 2 * np.pi)
             c, s = np.cos(turn), np.sin(turn)
-            pts = (pts * [1 / aspect, aspect]) @ np.array([[c, s], [-s, c]])
-        elif kind == 0:
+            pts = (pts @ np.array([[c, s], [-s, c]])) * [1 / aspect, aspect]
+        elif kind == "dent":
             pts = dent(pts, rng)
         size = rng.uniform(0.4, 0.8) * CANVAS
         room = (CANVAS - size) / 2
