@@ -71,7 +71,7 @@ def test_first_population_is_uniform_plus_the_warm_start():
     # turned and stretched modifications reach shapes the five do not name, and are no longer upright squares
     turned = kinds == "turn"
     assert hull_iou(warm[turned], "diamond").max() > 0.9 > hull_iou(warm[~turned], "diamond").max()
-    assert hull_iou(warm[turned & (np.arange(count) % 5 == 0)], "square").max() < 0.95
+    assert hull_iou(warm[turned & (np.arange(count) % len(PREDEFINED) == 0)], "square").max() < 0.95
     # dented ones reach concave shapes: only they draw (alpha contour) anything close to a star
     dented = kinds == "dent"
     star = contour_ious(warm, "alpha")[:, list(SHAPES).index("star")]
