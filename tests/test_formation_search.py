@@ -23,9 +23,9 @@ QUARTER = SearchParams(robots=20, iterations=30, population=400, best=10, sample
 """Table 1 at a quarter of its population (alter_best still makes 22 per best formation), from a random start."""
 
 
-def hull_iou(formations: np.ndarray, shape: str) -> np.ndarray:
-    """IoU of each formation's convex hull with a vocabulary outline (`contour_ious`'s column)."""
-    return contour_ious(formations, "hull")[:, list(SHAPES).index(shape)]
+def shape_iou(formations: np.ndarray, shape: str, contour: str = "hull") -> np.ndarray:
+    """IoU of each formation's drawn contour with a vocabulary outline (`contour_ious`'s column)."""
+    return contour_ious(formations, contour)[:, list(SHAPES).index(shape)]
 
 
 def test_defaults_are_table_1():
@@ -64,17 +64,18 @@ def test_first_population_is_uniform_plus_the_warm_start():
     count = round(WARM_SHARE * 1600)
     # each predefined formation comes first as is: its hull is that shape
     for i, name in enumerate(PREDEFINED):
-        assert hull_iou(pop[i], name)[0] > 0.95, name
+        assert shape_iou(pop[i], name)[0] > 0.95, name
     warm = warm_start_formations(np.random.default_rng(0), 70, count)
     kinds = np.array([warm_kind(i) for i in range(count)])
     assert len(warm) == count and set(kinds) == {"as is", "dent", "keep", "turn"}
     # turned and stretched modifications reach shapes the five do not name, and are no longer upright squares
     turned = kinds == "turn"
-    assert hull_iou(warm[turned], "diamond").max() > 0.9 > hull_iou(warm[~turned], "diamond").max()
-    assert hull_iou(warm[turned & (np.arange(count) % len(PREDEFINED) == 0)], "square").max() < 0.95
+    assert shape_iou(warm[turned], "diamond").max() > 0.9 > shape_iou(warm[~turned], "diamond").max()
+    turned_squares = warm[turned & (np.arange(count) % len(PREDEFINED) == 0)]
+    assert shape_iou(turned_squares, "square").max() < 0.95 < shape_iou(warm[:1], "square")[0]
     # dented ones reach concave shapes: only they draw (alpha contour) anything close to a star
     dented = kinds == "dent"
-    star = contour_ious(warm, "alpha")[:, list(SHAPES).index("star")]
+    star = shape_iou(warm, "star", "alpha")
     assert star[dented].max() > 0.7 > star[~dented].max()
     # the rest is uniform over the canvas
     rest = pop[count:]
@@ -140,7 +141,7 @@ def test_onto_contour_moves_interior_robots_onto_the_hull():
 @pytest.mark.parametrize("shape", ["square", "triangle"])
 def test_search_finds_the_known_optimum_from_a_random_start(shape):
     found = search(f"a {shape}", IouScorer(), QUARTER, seed=0)
-    iou = hull_iou(found.positions[None], shape)[0]
+    iou = shape_iou(found.positions[None], shape)[0]
     history = " ".join(f"{h:.3f}" for h in found.history[::5])
     print(f"\n{shape}: m=20, 30 iterations, n=400, random start: hull IoU {iou:.3f} "
           f"(scorer {found.score:.3f}); best every 5 iterations: {history}")
