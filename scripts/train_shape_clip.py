@@ -176,7 +176,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     vocab = caption_vocabulary()
     tok = WordTokenizer(vocab, 16)
-    config = {"name": "shape-clip", "version": 3, "model_cfg": model_config(tok.vocab_size), "vocab": vocab,
+    config = {"name": "shape-clip", "version": 4, "model_cfg": model_config(tok.vocab_size), "vocab": vocab,
               "image_norm": {"size": IMAGE_SIZE, "mean": MEAN, "std": STD}, "classes": list(CLASSES),
               "train": {"seed": args.seed, "batch": args.batch, "steps": args.steps, "lr": args.lr,
                         "rounds": args.rounds}}
