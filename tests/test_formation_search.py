@@ -72,7 +72,7 @@ def test_first_population_is_uniform_plus_the_warm_start():
     turned = kinds == "turn"
     assert shape_iou(warm[turned], "diamond").max() > 0.9 > shape_iou(warm[~turned], "diamond").max()
     turned_squares = warm[turned & (np.arange(count) % len(PREDEFINED) == 0)]
-    assert shape_iou(turned_squares, "square").max() < 0.95 < shape_iou(warm[:1], "square")[0]
+    assert shape_iou(turned_squares, "square").max() < 0.95  # the as-is square is > 0.95 (above)
     # dented ones reach concave shapes: only they draw (alpha contour) anything close to a star
     dented = kinds == "dent"
     star = shape_iou(warm, "star", "alpha")
