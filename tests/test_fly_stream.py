@@ -46,7 +46,7 @@ def test_path_flies_from_the_first_hover_to_the_last(path):
     phases = {p.name: p for p in plan.phases}
     assert path.start == phases["takeoff"].t_end and path.end == phases["land"].t_start
     rows = [plan.sysids.index(s) for s in path.sysids]
-    pos, vel = path.ned_state(path.start)
+    pos, vel, _ = path.ned_state(path.start)
     assert pos.shape == (5, 3) and np.allclose(vel, 0.0, atol=1e-6)
     # straight above home: NED north/east 0, and up by the take-off altitude
     assert np.allclose(pos[:, :2], 0.0, atol=1e-6)

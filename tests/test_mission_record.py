@@ -29,7 +29,8 @@ def _write_small_record(path, clock: StepClock, close: bool = True) -> MissionWr
     for k in range(10):
         clock.t = 100.0 + 0.05 * k
         for sysid in (1, 2):
-            w.setpoints([w.now()], [sysid], [0.05 * k], [(1.0 * k, 2.0, -5.0)], [(0.5, 0.0, 0.0)])
+            w.setpoints([w.now()], [sysid], [0.05 * k], [(1.0 * k, 2.0, -5.0)], [(0.5, 0.0, 0.0)],
+                         [(0.1, 0.0, 0.0)])
             w.sample("ned", sysid, 1.0 * k + 0.1, 2.0, -5.0, 0.5, 0.0, 0.0)
         if k == 4:
             w.event("off_track", sysid=2, error_m=3.2)
@@ -49,9 +50,10 @@ def test_record_round_trip(tmp_path):
     assert rec.fleet["text"] == "vehicles: []\n"
     assert rec.sysids == [1, 2]
     sp = rec.setpoints[2]
-    assert sp.shape == (10, 8)
+    assert sp.shape == (10, 11)
     np.testing.assert_allclose(sp[:, 0], 0.05 * np.arange(10), atol=1e-4)
     np.testing.assert_allclose(sp[:, 2], np.arange(10.0))
+    np.testing.assert_allclose(sp[:, 8], 0.1)  # the acceleration feed-forward is recorded
     track = rec.track(1)
     assert track.shape == (10, 4)
     assert track[3, 1] == pytest.approx(3.1)
@@ -88,13 +90,13 @@ def test_record_damaged_in_the_middle_is_an_error(tmp_path):
 def test_record_without_close_was_flushed_by_the_background_thread(tmp_path):
     path = tmp_path / RECORD_NAME
     w = MissionWriter(path, flush_interval=0.05)
-    w.setpoints([w.now()], [7], [0.0], [(0.0, 0.0, -1.0)], [(0.0, 0.0, 0.0)])
+    w.setpoints([w.now()], [7], [0.0], [(0.0, 0.0, -1.0)], [(0.0, 0.0, 0.0)], [(0.0, 0.0, 0.0)])
     deadline = time.monotonic() + 5
     while b'"k":"sp"' not in path.read_bytes() and time.monotonic() < deadline:
         time.sleep(0.02)
     # Read while the writer is still open, as after a crash.
     rec = MissionRecord.load(path)
-    assert rec.setpoints[7].shape == (1, 8) and rec.end is None
+    assert rec.setpoints[7].shape == (1, 11) and rec.end is None
     w.close("completed")
     assert json.loads(path.read_text().splitlines()[-1])["k"] == "end"
 

@@ -49,9 +49,9 @@ def write_record(path, plan, *, complete=True):
     k = 0
     for t in np.union1d(t_sp, t_tm):
         clock.t = 10.0 + t  # mission time: the plan started 10 s into the record
-        ned, vel = p.ned_state(t)
+        ned, vel, acc = p.ned_state(t)
         if np.isclose(t_sp, t).any():
-            w.setpoints([clock.t] * len(p.sysids), p.sysids, [t] * len(p.sysids), ned, vel)
+            w.setpoints([clock.t] * len(p.sysids), p.sysids, [t] * len(p.sysids), ned, vel, acc)
         for i, sid in enumerate(p.sysids):
             if np.isclose(t_tm, t).any():
                 off = OFFSET if sid == 1 else 0.0

@@ -90,7 +90,7 @@ def test_ned_setpoints_are_relative_to_each_home(plan):
     assert ned[k, 2] < -5  # in the air: negative down
     vel = plan.velocities[:, i]
     np.testing.assert_allclose(vned, np.stack([vel[:, 1], vel[:, 0], -vel[:, 2]], axis=1))
-    pos_all, _ = plan.ned_at(hold.t_start)
+    pos_all, _, _ = plan.ned_at(hold.t_start)
     np.testing.assert_allclose(pos_all[i], ned[k], atol=1e-9)
 
 

@@ -119,7 +119,7 @@ def test_global_and_local_position_agree():
     gcs.send(gcs.setpoint(6.0, -3.0, -4.0))
     gcs.run(0.5, gcs.setpoint(6.0, -3.0, -4.0))
     gcs.result(M.MAV_CMD_DO_SET_MODE, 1, MainMode.OFFBOARD)
-    gcs.run(8.0, gcs.setpoint(6.0, -3.0, -4.0))
+    gcs.run(15.0, gcs.setpoint(6.0, -3.0, -4.0))
     local, glob, home = gcs.last("LOCAL_POSITION_NED"), gcs.last("GLOBAL_POSITION_INT"), gcs.last("HOME_POSITION")
     north, east = project(BOOT.lat_deg, BOOT.lon_deg, glob.lat / 1e7, glob.lon / 1e7)
     assert north == pytest.approx(local.x, abs=0.02) and east == pytest.approx(local.y, abs=0.02)
@@ -267,7 +267,7 @@ def test_body_frame_velocity_is_rotated_by_yaw():
     gcs = Gcs()
     gcs.ap.commander.body.yaw = math.pi / 2
     gcs.send(gcs.setpoint(mask=0xDC7, frame=M.MAV_FRAME_BODY_NED, vx=1.0))  # velocity only
-    target = gcs.ap.commander._setpoint
+    target = gcs.ap.commander.last_setpoint
     assert target.velocity[0] == pytest.approx(0.0, abs=1e-9) and target.velocity[1] == pytest.approx(1.0)
 
 

@@ -1,10 +1,10 @@
-"""The fake vehicle's point mass, battery and map projection, stepped by hand."""
+"""The fake vehicle's flight model (PX4's position control), battery and map projection, stepped by hand."""
 
 import math
 
 import pytest
 
-from clipswarm_gcs.sim.dynamics import NAN, Battery, Limits, PointMass, Target
+from clipswarm_gcs.sim.dynamics import NAN, Airframe, Battery, ControlParams, DelayLine, Multicopter, Target
 from clipswarm_gcs.sim.geo import GeoPoint, project, reproject
 
 pytestmark = pytest.mark.timeout(30)
@@ -12,43 +12,88 @@ pytestmark = pytest.mark.timeout(30)
 DT = 0.01
 
 
-def fly(body: PointMass, target: Target | None, seconds: float, limits: Limits = Limits()) -> list[tuple]:
+def hovering(at=(0.0, 0.0, -5.0)) -> Multicopter:
+    body = Multicopter()
+    body.pos = list(at)
+    body.thrust = [0.0, 0.0, -9.80665]
+    return body
+
+
+def fly(body: Multicopter, target: Target | None, seconds: float, params: ControlParams = ControlParams()) -> list[tuple]:
     trace = []
     for _ in range(round(seconds / DT)):
-        body.step(DT, target, limits)
+        body.step(DT, target, params)
         trace.append((tuple(body.pos), tuple(body.vel)))
     return trace
 
 
-def test_reaches_a_position_within_limits_without_overshoot():
-    body = PointMass()
-    body.pos = [0.0, 0.0, -5.0]
-    limits = Limits(xy_speed=4.0, up_speed=2.0, down_speed=1.0)
-    trace = fly(body, Target.hold((20.0, -10.0, -8.0)), 20.0, limits)
+def test_smooth_targets_arrive_within_the_speed_caps():
+    body = hovering()
+    params = ControlParams(xy_speed=4.0, up_speed=2.0, down_speed=1.0)
+    trace = fly(body, Target.hold((20.0, -10.0, -8.0)), 25.0, params)
     assert math.dist(body.pos, (20.0, -10.0, -8.0)) < 0.05
-    assert max(math.hypot(v[0], v[1]) for _, v in trace) <= 4.0 + 1e-9
-    assert min(v[2] for _, v in trace) >= -2.0 - 1e-9  # climb limit (z down)
-    assert max(p[0] for p, _ in trace) < 20.0 + 0.05  # brakes onto the target
+    assert max(math.hypot(v[0], v[1]) for _, v in trace) <= 4.0 + 0.05
+    assert min(v[2] for _, v in trace) >= -2.0 - 0.05  # climb cap (z down)
+    assert max(p[0] for p, _ in trace) < 20.0 + 1.0  # brakes onto it (the drag integral unwinds a little past)
 
 
-def test_tracks_a_velocity_and_holds_an_uncontrolled_axis():
-    body = PointMass()
-    body.pos = [0.0, 0.0, -5.0]
-    fly(body, Target(velocity=(2.0, NAN, NAN)), 5.0)
-    assert body.vel[0] == pytest.approx(2.0)
-    assert body.vel[1] == pytest.approx(0.0) and body.pos[2] == pytest.approx(-5.0)
+def test_a_position_step_overshoots_as_px4s_does():
+    """PX4's velocity integral carries the drag during the move, and unwinds past the target after it."""
+    body = hovering()
+    trace = fly(body, Target(position=(5.0, 0.0, -5.0)), 8.0)
+    peak_speed = max(v[0] for _, v in trace)
+    assert 1.8 < peak_speed < 3.5  # PX4 SITL: 2.5 m/s on a 5 m step
+    assert max(p[0] for p, _ in trace) > 5.1
 
 
-def test_acceleration_is_limited():
-    body = PointMass()
-    body.pos = [0.0, 0.0, -5.0]
-    limits = Limits(xy_acc=2.0)
-    fly(body, Target.hold((100.0, 0.0, -5.0)), 0.5, limits)
-    assert body.vel[0] == pytest.approx(1.0, abs=0.03)  # 2 m/s^2 for 0.5 s
+def test_the_lag_of_a_move_is_the_drags():
+    """A 15 m move at up to 3 m/s. PX4 SITL lags 1.8-2.2 m with velocity feed-forward and still
+    1.2-1.3 m with the acceleration too: SIH's drag is what no feed-forward of the plan carries."""
+    def worst(with_acc: bool, drag: float = 0.0) -> float:
+        body, err = hovering((0.0, 0.0, -10.0)), 0.0
+        T = 8.0
+        for k in range(round(T / DT) + 200):
+            t = min(k * DT, T)
+            s = t / T
+            x = 15.0 * (10 * s**3 - 15 * s**4 + 6 * s**5)
+            v = 15.0 * (30 * s**2 - 60 * s**3 + 30 * s**4) / T
+            a = 15.0 * (60 * s - 180 * s**2 + 120 * s**3) / T**2
+            ff = a + drag * v if with_acc else NAN
+            body.step(DT, Target((x, 0.0, -10.0), (v, 0.0, 0.0), (ff, NAN, NAN)), ControlParams())
+            err = max(err, math.dist(body.pos, (x, 0.0, -10.0)))
+        return err
+
+    assert worst(False) > 1.2
+    assert 0.6 * worst(False) < worst(True) < worst(False)
+    assert worst(True, drag=Airframe().drag) < 0.5 * worst(True)
+
+
+def test_descent_is_capped_at_mpc_z_vel_max_dn():
+    body = hovering((0.0, 0.0, -20.0))
+    trace = fly(body, Target(position=(0.0, 0.0, -5.0)), 6.0, ControlParams(down_speed=1.5))
+    assert max(v[2] for _, v in trace) < 1.5 + 0.05
+
+
+def test_tilt_is_limited_by_mpc_tiltmax_air():
+    body = hovering()
+    params = ControlParams(tilt_max=math.radians(20.0))
+    trace = fly(body, Target(velocity=(12.0, NAN, NAN)), 1.0, params)
+    assert abs(body.pitch) <= math.radians(20.0) + 1e-6
+    assert trace[-1][1][0] < 12.0  # still speeding up: the tilt limit caps the acceleration
+
+
+def test_setpoints_reach_the_controller_after_the_latency():
+    line = DelayLine(0.1)
+    first, second = Target(position=(1.0, 0.0, 0.0)), Target(position=(2.0, 0.0, 0.0))
+    line.push(first, 0.0)
+    line.push(second, 0.05)
+    assert line.at(0.09) is None
+    assert line.at(0.1) is first
+    assert line.at(0.2) is second
 
 
 def test_without_thrust_it_falls_and_stops_on_the_ground():
-    body = PointMass()
+    body = Multicopter()
     body.pos = [0.0, 0.0, -10.0]
     body.vel = [3.0, 0.0, 0.0]
     fly(body, None, 3.0)
@@ -57,7 +102,7 @@ def test_without_thrust_it_falls_and_stops_on_the_ground():
 
 
 def test_it_cannot_go_below_the_ground():
-    body = PointMass()
+    body = Multicopter()
     body.pos = [0.0, 0.0, -1.0]
     fly(body, Target.hold((5.0, 0.0, 50.0)), 5.0)
     assert body.pos[2] == 0.0
@@ -65,7 +110,7 @@ def test_it_cannot_go_below_the_ground():
 
 def test_same_steps_same_states():
     def run():
-        body = PointMass()
+        body = Multicopter(airframe=Airframe())
         fly(body, Target.hold((3.0, 4.0, -5.0), yaw=1.0), 4.0)
         return tuple(body.pos), tuple(body.vel), body.yaw, body.quaternion()
 
@@ -73,17 +118,15 @@ def test_same_steps_same_states():
 
 
 def test_tilt_follows_acceleration_and_the_quaternion_is_unit():
-    body = PointMass()
-    body.pos = [0.0, 0.0, -5.0]
-    body.step(DT, Target.hold((50.0, 0.0, -5.0)), Limits())
+    body = hovering()
+    fly(body, Target.hold((50.0, 0.0, -5.0)), 0.3)
     assert body.pitch < 0.0  # nose down to speed up north (yaw 0)
     assert math.isclose(sum(c * c for c in body.quaternion()), 1.0)
 
 
 def test_yaw_turns_at_the_yaw_rate():
-    body = PointMass()
-    body.pos = [0.0, 0.0, -5.0]
-    fly(body, Target.hold((0.0, 0.0, -5.0), yaw=math.pi / 2), 1.0, Limits(yaw_rate=math.radians(45)))
+    body = hovering()
+    fly(body, Target.hold((0.0, 0.0, -5.0), yaw=math.pi / 2), 1.0, ControlParams(yaw_rate=math.radians(45)))
     assert body.yaw == pytest.approx(math.radians(45), abs=0.01)
 
 

@@ -30,8 +30,8 @@ class FlightPath(Protocol):
     takeoff_altitudes: np.ndarray  # (N,) metres above home of each vehicle's first hover point
     origins: dict[int, np.ndarray]  # every vehicle's NED origin (its home) in the show frame
 
-    def ned_state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """(N, 3) positions and (N, 3) velocities in each vehicle's own NED, rows as `sysids`."""
+    def ned_state(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(N, 3) positions, velocities and accelerations in each vehicle's own NED, rows as `sysids`."""
         ...
 
     def phase_at(self, t: float) -> str: ...
@@ -67,9 +67,9 @@ class PlanPath:
         self.origins = {sid: plan.homes[i] for i, sid in enumerate(plan.sysids)}
         self._row_of = {sid: i for i, sid in enumerate(plan.sysids)}
 
-    def ned_state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        pos, vel = self.plan.ned_at(t)
-        return pos[self._rows], vel[self._rows]
+    def ned_state(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        pos, vel, acc = self.plan.ned_at(t)
+        return pos[self._rows], vel[self._rows], acc[self._rows]
 
     def positions_enu(self, times: np.ndarray, sysids: Sequence[int]) -> np.ndarray:
         """(S, n, 3) show-frame positions of some vehicles at plan times."""
@@ -174,31 +174,33 @@ class SetpointStream:
     def tick(self) -> None:
         now = self._clock()
         t_plan, rate = self.plan_clock(now)
-        if self._following:
-            pos, vel = self._path.ned_state(t_plan)
-            pos_rows, vel_rows = pos.tolist(), (vel * rate).tolist()
+        if self._following:  # a plan flown at `rate` has velocities times rate, accelerations times rate^2
+            pos, vel, acc = self._path.ned_state(t_plan)
+            pos_rows, vel_rows, acc_rows = pos.tolist(), (vel * rate).tolist(), (acc * rate * rate).tolist()
         times: list[float] = []
         sids: list[int] = []
         plan_ts: list[float] = []
         neds: list[list[float]] = []
         vels: list[list[float]] = []
+        accs: list[list[float]] = []
         for v in self._vehicles:
             sid = v.sysid
             if sid in self._following:
                 i = self._index[sid]
-                ned, vv, tp = pos_rows[i], vel_rows[i], t_plan
+                ned, vv, aa, tp = pos_rows[i], vel_rows[i], acc_rows[i], t_plan
             elif sid in self._holds:
-                ned, vv, tp = self._holds[sid], _STILL, math.nan
+                ned, vv, aa, tp = self._holds[sid], _STILL, _STILL, math.nan
             else:
                 continue
-            v.send_setpoint(ned, vv, 0.0)
+            v.send_setpoint(ned, vv, aa, 0.0)
             times.append(self._clock())
             sids.append(sid)
             plan_ts.append(tp)
             neds.append(ned)
             vels.append(vv)
+            accs.append(aa)
         if sids:
-            self._record.setpoints(times, sids, plan_ts, neds, vels)
+            self._record.setpoints(times, sids, plan_ts, neds, vels, accs)
         self.ticks += 1
 
     async def run(self) -> None:

@@ -17,7 +17,8 @@ from typing import Any
 
 from mavsdk.asyncio import System
 from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
-from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, PositionNedYaw, VelocityNedYaw
+from mavsdk.asyncio.plugins.offboard import (AccelerationNed, OffboardAsync, OffboardError, PositionNedYaw,
+                                             VelocityNedYaw)
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync, TelemetryError
 
 from clipswarm_gcs.mission.record import MissionWriter
@@ -243,11 +244,14 @@ class Vehicle:
         self._sample("link", bool(connected))
 
     # --- setpoints (hot path, called by the one streaming task) ------------------------
-    def send_setpoint(self, ned: Sequence[float], vel: Sequence[float], yaw_deg: float) -> None:
-        """Position setpoint with velocity feed-forward, local NED of this vehicle."""
-        self._offboard_now.set_position_velocity_ned(
+    def send_setpoint(self, ned: Sequence[float], vel: Sequence[float], acc: Sequence[float], yaw_deg: float) -> None:
+        """Position setpoint with velocity and acceleration feed-forward, local NED of this vehicle.
+
+        Without the acceleration PX4 lags a moving setpoint by metres (see README, fidelity)."""
+        self._offboard_now.set_position_velocity_acceleration_ned(
             PositionNedYaw(ned[0], ned[1], ned[2], yaw_deg),
-            VelocityNedYaw(vel[0], vel[1], vel[2], yaw_deg))
+            VelocityNedYaw(vel[0], vel[1], vel[2], yaw_deg),
+            AccelerationNed(acc[0], acc[1], acc[2]))
         self.state.setpoint = ned
 
     # --- commands ---------------------------------------------------------------------

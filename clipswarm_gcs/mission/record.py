@@ -12,8 +12,9 @@ Line kinds (`k`):
     header  format, version, created (unix s), t0_unix, meta
     fleet   path, text (the fleet file as written), config (validated, as a dict)
     plan    plan (the planner's JSON dict)
-    sp      rows [t, sysid, plan_t, n, e, d, vn, ve, vd]: setpoints sent (local NED, m, m/s;
-            plan_t null while a vehicle holds a fixed point)
+    sp      rows [t, sysid, plan_t, n, e, d, vn, ve, vd, an, ae, ad]: setpoints sent (local NED,
+            m, m/s, m/s^2; plan_t null while a vehicle holds a fixed point; records made before
+            acceleration feed-forward have no an, ae, ad)
     tm      f (field), rows [t, sysid, *values]: telemetry samples received
     event   t, what, sysid (or null), detail
     end     t, outcome, summary
@@ -22,6 +23,7 @@ Times `t` are seconds since the record was opened (monotonic clock).
 
 from __future__ import annotations
 
+import gzip
 import json
 import math
 import os
@@ -40,6 +42,7 @@ from clipswarm_gcs.errors import UserError
 FORMAT = "clipswarm-gcs/mission"
 VERSION = 1
 RECORD_NAME = "record.jsonl"
+SETPOINT_ROW = 12  # t, sysid, plan_t, n, e, d, vn, ve, vd, an, ae, ad
 
 TELEMETRY_FIELDS: dict[str, tuple[str, ...]] = {
     "ned": ("n", "e", "d", "vn", "ve", "vd"),
@@ -108,12 +111,13 @@ class MissionWriter:
                          "detail": detail})
 
     def setpoints(self, t: Sequence[float], sysids: Sequence[int], plan_t: Sequence[float],
-                  ned: Sequence[Sequence[float]], vel: Sequence[Sequence[float]]) -> None:
-        """One tick of the setpoint stream: k vehicles' send times, plan time, NED position and velocity.
+                  ned: Sequence[Sequence[float]], vel: Sequence[Sequence[float]],
+                  acc: Sequence[Sequence[float]]) -> None:
+        """One tick of the setpoint stream: k vehicles' send times, plan time, NED position, velocity, acceleration.
 
         Stored as given and turned into rows at flush time, off the stream's critical path."""
         with self._lock:
-            self._setpoints.append((t, sysids, plan_t, ned, vel))
+            self._setpoints.append((t, sysids, plan_t, ned, vel, acc))
             self._counts["sp"] += len(sysids)
 
     def sample(self, name: str, sysid: int, *values: Any, t: float | None = None) -> None:
@@ -190,13 +194,14 @@ class MissionWriter:
 
 
 def _setpoint_rows(ticks: list[tuple[Any, ...]]) -> list[list[Any]]:
-    """[t, sysid, plan_t, n, e, d, vn, ve, vd] rows of buffered ticks (NaN plan time -> null)."""
+    """[t, sysid, plan_t, n, e, d, vn, ve, vd, an, ae, ad] rows of buffered ticks (NaN plan time -> null)."""
     t = np.concatenate([np.asarray(k[0], float) for k in ticks])
     sysid = np.concatenate([np.asarray(k[1], int) for k in ticks])
     plan_t = np.concatenate([np.asarray(k[2], float) for k in ticks])
     ned = np.concatenate([np.asarray(k[3], float).reshape(-1, 3) for k in ticks])
     vel = np.concatenate([np.asarray(k[4], float).reshape(-1, 3) for k in ticks])
-    values = np.round(np.column_stack([t, plan_t, ned, vel]), 4).tolist()
+    acc = np.concatenate([np.asarray(k[5], float).reshape(-1, 3) for k in ticks])
+    values = np.round(np.column_stack([t, plan_t, ned, vel, acc]), 4).tolist()
     return [[row[0], sid, None if math.isnan(row[1]) else row[1], *row[2:]]
             for row, sid in zip(values, sysid.tolist())]
 
@@ -219,7 +224,7 @@ class MissionRecord:
     header: dict[str, Any]
     fleet: dict[str, Any] | None
     plan: dict[str, Any] | None
-    setpoints: dict[int, np.ndarray]  # sysid -> (k, 8): t, plan_t, n, e, d, vn, ve, vd
+    setpoints: dict[int, np.ndarray]  # sysid -> (k, 11): t, plan_t, n, e, d, vn, ve, vd, an, ae, ad (NaN: not sent)
     telemetry: dict[str, dict[int, list[list[Any]]]]  # field -> sysid -> rows [t, *values]
     events: list[dict[str, Any]]
     end: dict[str, Any] | None
@@ -252,7 +257,7 @@ class MissionRecord:
     def load(cls, path: str | Path) -> "MissionRecord":
         """Read a record (its file, or the folder holding `record.jsonl`); a cut-off last line is dropped."""
         path = resolve_record(path)
-        raw = path.read_bytes()
+        raw = gzip.decompress(path.read_bytes()) if path.suffix == ".gz" else path.read_bytes()
         text_lines = raw.split(b"\n")
         truncated = False
         if text_lines and text_lines[-1] == b"":
@@ -286,7 +291,7 @@ class MissionRecord:
             kind = obj.get("k")
             if kind == "sp":
                 for row in obj["rows"]:
-                    sp_rows[int(row[1])].append([row[0], *row[2:]])
+                    sp_rows[int(row[1])].append([row[0], *row[2:], *[math.nan] * (SETPOINT_ROW - len(row))])
             elif kind == "tm":
                 for row in obj["rows"]:
                     telemetry[obj["f"]][int(row[1])].append([row[0], *row[2:]])
@@ -305,10 +310,11 @@ class MissionRecord:
 
 
 def resolve_record(path: str | Path) -> Path:
-    """A record is named by its file or by its mission folder."""
+    """A record is named by its file or by its mission folder (which may hold it gzipped, as archives do)."""
     path = Path(path)
     if path.is_dir():
-        path = path / RECORD_NAME
+        plain = path / RECORD_NAME
+        path = plain if plain.is_file() or not (path / f"{RECORD_NAME}.gz").is_file() else path / f"{RECORD_NAME}.gz"
     if not path.is_file():
         raise UserError(f"no mission record at {path}; give a folder under missions/ or its {RECORD_NAME}")
     return path

@@ -50,25 +50,31 @@ def _following(sp: np.ndarray) -> np.ndarray:
     return sp[np.isfinite(sp[:, 1])] if len(sp) else sp
 
 
-def _setpoint_at(sp: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Setpoint NED and plan time at times `t`, linear between setpoints; mask of times inside a stretch."""
-    ts = sp[:, 0]
+def _interpolate(ts: np.ndarray, values: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`values` (rows at times `ts`) linear at times `t`; mask of the times inside a stretch."""
     k = np.clip(np.searchsorted(ts, t) - 1, 0, len(ts) - 2)
     inside = (t >= ts[0]) & (t <= ts[-1]) & (ts[k + 1] - ts[k] <= FOLLOW_GAP_S)
-    u = np.clip((t - ts[k]) / np.maximum(ts[k + 1] - ts[k], 1e-9), 0.0, 1.0)[:, None]
-    ned = sp[k, 2:5] * (1 - u) + sp[k + 1, 2:5] * u
-    plan_t = sp[k, 1] * (1 - u[:, 0]) + sp[k + 1, 1] * u[:, 0]
-    return ned, plan_t, inside
+    u = np.clip((t - ts[k]) / np.maximum(ts[k + 1] - ts[k], 1e-9), 0.0, 1.0)
+    u = u.reshape(-1, *([1] * (values.ndim - 1)))
+    return values[k] * (1 - u) + values[k + 1] * u, inside
+
+
+def errors_along(setpoints: np.ndarray, track: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distance from each track sample (t, n, e, d) to the setpoint (t, n, e, d rows) in force then.
+
+    Setpoints are linear between sends; the mask says which samples fall inside a stretch of them."""
+    ned, inside = _interpolate(setpoints[:, 0], setpoints[:, 1:4], track[:, 0])
+    return np.linalg.norm(track[:, 1:4] - ned, axis=1), inside
 
 
 def vehicle_errors(rec: MissionRecord, sysid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(times, errors, plan times) of one vehicle while it followed the plan."""
-    sp = _following(rec.setpoints.get(sysid, np.zeros((0, 8))))
+    sp = _following(rec.setpoints.get(sysid, np.zeros((0, 11))))
     track = rec.track(sysid)
     if len(sp) < 2 or len(track) == 0:
         return np.zeros(0), np.zeros(0), np.zeros(0)
-    ned, plan_t, inside = _setpoint_at(sp, track[:, 0])
-    err = np.linalg.norm(track[:, 1:4] - ned, axis=1)
+    err, inside = errors_along(sp[:, [0, 2, 3, 4]], track)
+    plan_t, _ = _interpolate(sp[:, 0], sp[:, 1], track[:, 0])
     return track[inside, 0], err[inside], plan_t[inside]
 
 

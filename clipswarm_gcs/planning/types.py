@@ -107,31 +107,44 @@ class Plan:
 
     # --- states ---------------------------------------------------------------------------------
 
-    def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Positions and velocities (S, N, 3), show frame, at `times` (S,) s; held at the ends."""
+    def _segments(self, times: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Per time: the Hermite segment's end samples p0, p1, scaled tangents m0, m1 and its u in [0, 1]."""
         dt = 1.0 / self.sample_hz
         t = np.clip(np.asarray(times, float), 0.0, self.duration)
         if len(self.positions) == 1:
-            first = np.zeros(len(t), int)
-            return self.positions[first], self.velocities[first]
+            k, u = np.zeros(len(t), int), np.zeros(len(t))
+            return self.positions[k], self.positions[k], 0 * self.velocities[k], 0 * self.velocities[k], u[:, None, None]
         k = np.minimum((t * self.sample_hz).astype(int), len(self.positions) - 2)
         u = (t - k * dt)[:, None, None] / dt
-        p0, p1 = self.positions[k], self.positions[k + 1]
-        m0, m1 = self.velocities[k] * dt, self.velocities[k + 1] * dt
+        return self.positions[k], self.positions[k + 1], self.velocities[k] * dt, self.velocities[k + 1] * dt, u
+
+    def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities (S, N, 3), show frame, at `times` (S,) s; held at the ends."""
+        p0, p1, m0, m1, u = self._segments(times)
+        dt = 1.0 / self.sample_hz
         u2, u3 = u * u, u * u * u
         pos = (2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * m0 + (-2 * u3 + 3 * u2) * p1 + (u3 - u2) * m1
         vel = ((6 * u2 - 6 * u) * p0 + (3 * u2 - 4 * u + 1) * m0 + (-6 * u2 + 6 * u) * p1 + (3 * u2 - 2 * u) * m1) / dt
         return pos, vel
+
+    def accelerations(self, times: np.ndarray) -> np.ndarray:
+        """Accelerations (S, N, 3), show frame, at `times`: exact inside a constant-jerk piece (zero at the ends)."""
+        p0, p1, m0, m1, u = self._segments(times)
+        dt = 1.0 / self.sample_hz
+        acc = ((12 * u - 6) * p0 + (6 * u - 4) * m0 + (6 - 12 * u) * p1 + (6 * u - 2) * m1) / (dt * dt)
+        t = np.asarray(times, float)
+        return np.where(((t > 0.0) & (t < self.duration))[:, None, None], acc, 0.0)
 
     def state_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities (N, 3) in the show frame at time `t` (s since the plan start)."""
         pos, vel = self.sample(np.array([t]))
         return pos[0], vel[0]
 
-    def ned_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Each vehicle's setpoint at `t` in its own PX4 local NED (origin: its home): (N, 3) m, (N, 3) m/s."""
+    def ned_at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Each vehicle's setpoint at `t` in its own PX4 local NED (origin: its home): (N, 3) m, m/s, m/s^2."""
         pos, vel = self.state_at(t)
-        return enu_to_ned(pos, self.homes), enu_to_ned_vector(vel)
+        acc = self.accelerations(np.array([t]))[0]
+        return enu_to_ned(pos, self.homes), enu_to_ned_vector(vel), enu_to_ned_vector(acc)
 
     def ned_trajectory(self, vehicle: int) -> tuple[np.ndarray, np.ndarray]:
         """One vehicle's stored samples (T, 3) in its local NED frame: positions (m), velocities (m/s)."""

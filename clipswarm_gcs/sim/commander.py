@@ -34,7 +34,7 @@ from enum import Enum
 from pymavlink.dialects.v20 import common as mavlink
 
 from clipswarm_gcs.px4 import OFFBOARD_MIN_RATE_HZ, FlightMode, LowBatteryAction, OffboardLossAction
-from clipswarm_gcs.sim.dynamics import Battery, Limits, PointMass, Target
+from clipswarm_gcs.sim.dynamics import Airframe, Battery, ControlParams, DelayLine, Multicopter, Target
 from clipswarm_gcs.sim.faults import Faults
 from clipswarm_gcs.sim.params import ParamStore
 
@@ -76,10 +76,10 @@ class Event:
 class Commander:
     """Arming, flight modes, failsafes and motion of one simulated PX4 multicopter."""
 
-    def __init__(self, params: ParamStore, faults: Faults, now: float) -> None:
+    def __init__(self, params: ParamStore, faults: Faults, now: float, airframe: Airframe = Airframe()) -> None:
         self.params = params
         self.faults = faults
-        self.body = PointMass()
+        self.body = Multicopter(airframe=airframe)
         self.battery = Battery(faults.battery_pct / 100.0, cells=params.int("BAT1_N_CELLS"))
         self.armed = False
         self.mode = FlightMode.HOLD
@@ -101,11 +101,11 @@ class Commander:
         self._return_phase = ReturnPhase.CLIMB
         self._return_z = 0.0
         self._pending: tuple[float, FlightMode] | None = None  # failsafe mode and when it acts
-        self._setpoint: Target | None = None
+        self._setpoints = DelayLine(airframe.latency)  # offboard setpoints, as they reach the controller
         self._setpoint_t: tuple[float, float] | None = None  # arrival of the last two valid setpoints
         self._gps_was_ok = True
         self._limits_version = -1
-        self._limits = Limits()
+        self._limits = ControlParams()
         self._update_battery_warning(announce=False)
 
     # --- what telemetry reports ---
@@ -160,6 +160,7 @@ class Commander:
         self.home_yaw = self.body.yaw
         self.home_version += 1
         self._hold = self.home
+        self.body.reset_controller()
         if self.mode is FlightMode.TAKEOFF:
             self._start_takeoff()
         self._event(mavlink.MAV_SEVERITY_INFO, "Armed by external command")
@@ -196,9 +197,14 @@ class Commander:
         self._takeoff_height = None if height_m is None else max(height_m, floor)
         return self.set_mode(FlightMode.TAKEOFF, now)
 
+    @property
+    def last_setpoint(self) -> Target | None:
+        """The newest offboard setpoint received (the controller acts on it `Airframe.latency` later)."""
+        return self._setpoints.newest
+
     def setpoint(self, target: Target, now: float) -> None:
         """A valid offboard setpoint arrived."""
-        self._setpoint = target
+        self._setpoints.push(target, now)
         self._setpoint_t = (now if self._setpoint_t is None else self._setpoint_t[1], now)
 
     # --- time ---
@@ -215,8 +221,8 @@ class Commander:
             self._pending = None
         limits = self._current_limits()
         steps = min(MAX_SUBSTEPS, max(1, math.ceil(dt / MAX_STEP_S)))
-        for _ in range(steps):
-            self.body.step(dt / steps, self._target(), limits)
+        for k in range(steps):
+            self.body.step(dt / steps, self._target(now - dt + (k + 1) * dt / steps), limits)
             self._advance_mode()
         self.battery.step(dt, self.armed)
         self._update_battery_warning(announce=True)
@@ -330,14 +336,19 @@ class Commander:
         elif action == LowBatteryAction.RETURN_OR_LAND and critical and self.mode is not FlightMode.RETURN:
             self._failsafe(text.lower(), FlightMode.RETURN, self._last_update, delay=False)
 
-    def _current_limits(self) -> Limits:
+    def _current_limits(self) -> ControlParams:
         p = self.params
         if p.version != self._limits_version:
             self._limits_version = p.version
-            self._limits = Limits(
+            self._limits = ControlParams(
+                xy_p=p["MPC_XY_P"], z_p=p["MPC_Z_P"], xy_vel_p=p["MPC_XY_VEL_P_ACC"],
+                xy_vel_i=p["MPC_XY_VEL_I_ACC"], xy_vel_d=p["MPC_XY_VEL_D_ACC"], z_vel_p=p["MPC_Z_VEL_P_ACC"],
+                z_vel_i=p["MPC_Z_VEL_I_ACC"], z_vel_d=p["MPC_Z_VEL_D_ACC"],
                 xy_speed=p["MPC_XY_VEL_MAX"], up_speed=p["MPC_Z_VEL_MAX_UP"], down_speed=p["MPC_Z_VEL_MAX_DN"],
-                xy_acc=p["MPC_ACC_HOR_MAX"], up_acc=p["MPC_ACC_UP_MAX"], down_acc=p["MPC_ACC_DOWN_MAX"],
-                xy_gain=p["MPC_XY_P"], z_gain=p["MPC_Z_P"], yaw_rate=math.radians(p["MPC_YAWRAUTO_MAX"]))
+                tilt_max=math.radians(p["MPC_TILTMAX_AIR"]), thr_hover=p["MPC_THR_HOVER"],
+                thr_min=p["MPC_THR_MIN"], thr_max=p["MPC_THR_MAX"], thr_xy_marg=p["MPC_THR_XY_MARG"],
+                smooth_acc=p["MPC_ACC_HOR"], smooth_up_acc=p["MPC_ACC_UP_MAX"],
+                smooth_down_acc=p["MPC_ACC_DOWN_MAX"], yaw_rate=math.radians(p["MPC_YAWRAUTO_MAX"]))
         lim = self._limits
         mode = self.mode
         if mode is FlightMode.TAKEOFF:
@@ -346,13 +357,13 @@ class Commander:
             return replace(lim, xy_speed=min(lim.xy_speed, p["MPC_XY_CRUISE"]))
         return lim
 
-    def _target(self) -> Target | None:
-        """What the position controller tracks now; None: motors off."""
+    def _target(self, now: float) -> Target | None:
+        """What the position controller tracks at `now`; None: motors off."""
         if not self.armed:
             return None
         mode, pos = self.mode, self.body.pos
         if mode is FlightMode.OFFBOARD:
-            return self._setpoint or Target.hold(self._hold)
+            return self._setpoints.at(now) or Target.hold(self._hold)
         if mode is FlightMode.TAKEOFF:
             return Target.hold((self._hold[0], self._hold[1], self._takeoff_z))
         if not self.airborne:

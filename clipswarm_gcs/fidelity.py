@@ -1,0 +1,166 @@
+"""How faithfully the fake flies: recorded PX4 setpoint streams replayed through its flight model.
+
+Two kinds of real PX4 SITL data are read (tests/data/px4-sitl, see its README):
+- mission records (`record.jsonl`) of whole shows flown by `fly`: per vehicle, every
+  position + velocity setpoint sent and every NED telemetry sample;
+- `response.jsonl`: one vehicle's response to single moves, each run a 20 Hz stream of
+  setpoints (position only, + velocity, + acceleration, as its name says) and telemetry.
+
+Each stream is fed, at its recorded send times, into the fake's `Multicopter` (the same
+controller, `Airframe` and `DelayLine` the fake autopilot flies), starting from the state
+the telemetry shows when the stream starts. The tracking error over time of the fake is
+then set against PX4's: worst error and the RMS difference of the two error curves.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from clipswarm_gcs.mission.record import MissionRecord
+from clipswarm_gcs.mission.replay import errors_along
+from clipswarm_gcs.sim.dynamics import GRAVITY, NAN, Airframe, ControlParams, DelayLine, Multicopter, Target
+
+STEP_S = 0.01
+WORST_TOLERANCE = 0.25  # the fake's worst error within 25 % of PX4's
+RMS_TOLERANCE_M = 0.3  # and the two error curves at most 0.3 m apart (RMS)
+
+
+@dataclass(frozen=True)
+class Stream:
+    """One vehicle's setpoints and telemetry, local NED.
+
+    setpoints: (k, 10) send time, n, e, d, vn, ve, vd, an, ae, ad (NaN: not sent).
+    reference: (k, 3) where the vehicle should be at each send time.
+    telemetry: (m, 7) time, n, e, d, vn, ve, vd."""
+
+    name: str
+    setpoints: np.ndarray
+    reference: np.ndarray
+    telemetry: np.ndarray
+
+
+@dataclass(frozen=True)
+class Comparison:
+    name: str
+    px4_max_m: float
+    fake_max_m: float
+    rms_diff_m: float
+
+    @property
+    def worst_ratio(self) -> float:
+        return self.fake_max_m / self.px4_max_m
+
+    @property
+    def ok(self) -> bool:
+        return abs(self.worst_ratio - 1.0) <= WORST_TOLERANCE and self.rms_diff_m <= RMS_TOLERANCE_M
+
+
+def fly_stream(stream: Stream, airframe: Airframe = Airframe(), params: ControlParams = ControlParams(),
+               step_s: float = STEP_S) -> np.ndarray:
+    """The fake's positions (m, 3) at the telemetry times of `stream`, flying its setpoints."""
+    body = Multicopter(airframe=airframe)
+    t_tm = stream.telemetry[:, 0]
+    t0 = stream.setpoints[0, 0]
+    k0 = min(int(np.searchsorted(t_tm, t0)), len(t_tm) - 1)
+    body.pos = stream.telemetry[k0, 1:4].tolist()
+    body.vel = stream.telemetry[k0, 4:7].tolist()
+    body.vel_int = [airframe.drag * v for v in body.vel]  # in steady flight the integral carries the drag
+    body.thrust = [body.vel_int[0], body.vel_int[1], body.vel_int[2] - GRAVITY]
+    line = DelayLine(airframe.latency)
+    line.push(Target(position=tuple(stream.telemetry[k0, 1:4])), t0 - airframe.latency)  # holding there
+    sp = stream.setpoints
+    out = np.full((len(t_tm), 3), np.nan)
+    i_sp, t = 0, t0
+    for k in range(k0, len(t_tm)):
+        while t < t_tm[k]:
+            while i_sp < len(sp) and sp[i_sp, 0] <= t:
+                row = sp[i_sp]
+                line.push(Target(tuple(row[1:4]), tuple(row[4:7]), tuple(row[7:10])), row[0])
+                i_sp += 1
+            dt = min(step_s, t_tm[k] - t)
+            t += dt
+            body.step(dt, line.at(t), params)
+        out[k] = body.pos
+    return out
+
+
+def compare(stream: Stream, airframe: Airframe = Airframe(), params: ControlParams = ControlParams()) -> Comparison:
+    """PX4's tracking error on `stream` against the fake's, over the stream's span."""
+    fake = fly_stream(stream, airframe, params)
+    ref_sp = np.column_stack([stream.setpoints[:, :1], stream.reference])
+    px4_err, inside = errors_along(ref_sp, stream.telemetry[:, :4])
+    fake_err, _ = errors_along(ref_sp, np.column_stack([stream.telemetry[:, 0], fake]))
+    px4_err, fake_err = px4_err[inside], fake_err[inside]
+    rms = float(np.sqrt(np.mean((px4_err - fake_err) ** 2)))
+    return Comparison(stream.name, float(px4_err.max()), float(fake_err.max()), rms)
+
+
+# --- the data -------------------------------------------------------------------------------------
+
+
+def _sent_parts(run: str) -> tuple[bool, bool]:
+    """(velocity sent, acceleration sent), from a response run's name."""
+    if "position only" in run or "step" in run:
+        return False, False
+    return "velocity" in run, "acceleration" in run
+
+
+def response_streams(path: Path) -> list[Stream]:
+    """The runs of a `response.jsonl` file, in file order."""
+    runs: dict[str, list[dict]] = {}
+    text = gzip.decompress(path.read_bytes()).decode() if path.suffix == ".gz" else path.read_text()
+    for line in text.splitlines():
+        row = json.loads(line)
+        runs.setdefault(row["run"], []).append(row)
+    out = []
+    for name, rows in runs.items():
+        with_vel, with_acc = _sent_parts(name)
+        sp = np.array([[r["t"], *r["sp"]] for r in rows], float)
+        if not with_vel:
+            sp[:, 4:7] = NAN
+        if not with_acc:
+            sp[:, 7:10] = NAN
+        tm = np.array([[r["t"], *r["tm"]] for r in rows], float)
+        out.append(Stream(name, sp, np.array([r["ref"] for r in rows], float), tm))
+    return out
+
+
+def record_streams(path: Path) -> Iterator[Stream]:
+    """Per vehicle of a mission record: its setpoint stream and NED telemetry."""
+    rec = MissionRecord.load(path)
+    names = {v["sysid"]: v["name"] for v in (rec.fleet or {}).get("config", {}).get("vehicles", [])}
+    for sid, sp in rec.setpoints.items():
+        tm = np.asarray(rec.telemetry.get("ned", {}).get(sid, []), float)
+        if len(sp) < 2 or len(tm) == 0:
+            continue
+        setpoints = np.column_stack([sp[:, 0], sp[:, 2:11]])  # older records sent no acceleration: NaN
+        end = np.searchsorted(tm[:, 0], sp[-1, 0], side="right")
+        yield Stream(f"{path.name} {names.get(sid, sid)}", setpoints, sp[:, 2:5], tm[:end, :7])
+
+
+def shared_streams(data: Path) -> list[Stream]:
+    """Every stream of a folder laid out as tests/data/px4-sitl: the records, then the response runs."""
+    out: list[Stream] = []
+    for rec in sorted(p for p in data.iterdir() if p.is_dir()):
+        out.extend(record_streams(rec))
+    for name in ("response.jsonl", "response.jsonl.gz"):
+        if (data / name).is_file():
+            out.extend(response_streams(data / name))
+    return out
+
+
+def fidelity_table(rows: list[Comparison]) -> str:
+    """A Markdown table of the comparisons, for the README."""
+    lines = ["| stream | PX4 worst (m) | fake worst (m) | fake / PX4 | RMS diff (m) | ok |",
+             "|---|---|---|---|---|---|"]
+    for c in rows:
+        lines.append(f"| {c.name} | {c.px4_max_m:.2f} | {c.fake_max_m:.2f} | {c.worst_ratio:.2f} | "
+                     f"{c.rms_diff_m:.2f} | {'yes' if c.ok else '**no**'} |")
+    return "\n".join(lines)
+
