@@ -163,7 +163,7 @@ def plan(
     """Turn formations into a checked flight plan for the fleet (dry run: nothing flies)."""
     from rich.console import Console
 
-    from clipswarm_gcs.fleet.config import FleetConfig, load_fleet
+    from clipswarm_gcs.fleet_file import FleetConfig, load_fleet
     from clipswarm_gcs.formation.types import Formation
     from clipswarm_gcs.planning.export import safety_table, violations_text, write_outputs
     from clipswarm_gcs.planning.planner import PlanOptions, plan_show

@@ -34,7 +34,7 @@ import yaml
 from rich.console import Console
 from rich.table import Table
 
-from clipswarm_gcs.fleet.config import FleetConfig
+from clipswarm_gcs.fleet_file import FleetConfig
 from clipswarm_gcs.fleet.manager import FlightOptions
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.mission.fly import plan_for, run_flight
@@ -47,7 +47,7 @@ ORIGIN = {"lat": 47.397742, "lon": 8.545594, "alt": 488.0}
 
 def serve(fleet_file: str) -> None:
     """Child process: run the fake fleet of a fleet file until SIGTERM."""
-    from clipswarm_gcs.fleet.config import load_fleet
+    from clipswarm_gcs.fleet_file import load_fleet
     from clipswarm_gcs.fleet.sitl import fake_fleet
     from clipswarm_gcs.sim import serve as serve_fleet
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from clipswarm_gcs.fleet.config import FleetConfig
+from clipswarm_gcs.fleet_file import FleetConfig
 from clipswarm_gcs.formation.types import Formation
 
 CORNERS = np.array([(50, 90), (90, 50), (50, 10), (10, 50), (50, 90)], float)

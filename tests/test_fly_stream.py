@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from clipswarm_gcs.fleet.config import FleetConfig
+from clipswarm_gcs.fleet_file import FleetConfig
 from clipswarm_gcs.fleet.manager import check_flyable
 from clipswarm_gcs.fleet.stream import PlanClock, PlanPath
 from clipswarm_gcs.errors import UserError

@@ -1,5 +1,7 @@
 """The fleet/show file: sample files load, defaults hold, mistakes name the file and the field."""
 
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -7,7 +9,7 @@ import pytest
 import yaml
 
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.fleet.config import FleetConfig, grid_vehicles, load_fleet
+from clipswarm_gcs.fleet_file import FleetConfig, grid_vehicles, load_fleet
 
 SITL = Path(__file__).resolve().parents[1] / "sitl"
 
@@ -80,3 +82,15 @@ def test_faults_are_per_vehicle_and_checked_by_the_fake_autopilot_model():
     assert config.sitl.faults[2].link_lost_at == 12.5 and config.sitl.faults["drone-3"].refuse_arming
     with pytest.raises(UserError, match="sitl.faults.2.link_lost_after: unknown field"):
         FleetConfig.from_dict({"sitl": {"kind": "fake", "count": 3, "faults": {2: {"link_lost_after": 1}}}})
+
+
+def test_the_schema_is_a_leaf_below_planning_and_flying():
+    """Planning and flying both import the fleet file's schema; it must import neither back,
+    not even while it checks homes against a geofence."""
+    code = ("import sys; from clipswarm_gcs.fleet_file import FleetConfig; "
+            "FleetConfig.grid(2, limits={'geofence': [[-50, -50], [50, -50], [50, 50], [-50, 50]]}); "
+            "print(sorted(m for m in sys.modules if m.split('.')[:2] in (['clipswarm_gcs', 'fleet'], "
+            "['clipswarm_gcs', 'planning'])))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=SITL.parent).stdout
+    assert out.strip() == "[]"

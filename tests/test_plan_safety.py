@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.fleet.config import FleetConfig, Limits
+from clipswarm_gcs.fleet_file import FleetConfig, Limits
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.planning.export import write_outputs
 from clipswarm_gcs.planning.geometry import UP

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from ruckig import InputParameter, Ruckig, Trajectory
 
-from clipswarm_gcs.fleet.config import Limits
+from clipswarm_gcs.fleet_file import Limits
 from clipswarm_gcs.planning.planner import plan_show
 from clipswarm_gcs.planning.trajectory import Profiles, _pieces, capt_move, line_moves
 

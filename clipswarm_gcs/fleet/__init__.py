@@ -1,5 +1,6 @@
-"""The fleet: its file (`config`: vehicles, show geometry, limits), and flying it (manager, vehicle, policy)."""
+"""Flying the fleet (manager, vehicle, policy); its file's schema (vehicles, show geometry, limits) is
+`clipswarm_gcs.fleet_file`, below both planning and flying, and re-exported here."""
 
-from clipswarm_gcs.fleet.config import FleetConfig, Limits, ShowGeometry, load_fleet
+from clipswarm_gcs.fleet_file import FleetConfig, Limits, ShowGeometry, load_fleet
 
 __all__ = ["FleetConfig", "Limits", "ShowGeometry", "load_fleet"]

@@ -29,7 +29,7 @@ from mavsdk import LogLevel, log_subscribe
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkConnectionError
 
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.fleet.config import FleetConfig
+from clipswarm_gcs.fleet_file import FleetConfig
 from clipswarm_gcs.fleet.policy import Action, Fault, FaultEvent, Policy, Response, respond
 from clipswarm_gcs.fleet.vehicle import CommandFailed, Vehicle
 from clipswarm_gcs.mission.record import MissionWriter

@@ -12,7 +12,7 @@ from urllib.parse import urlsplit
 
 from clipswarm_gcs import px4
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.fleet.config import FleetConfig
+from clipswarm_gcs.fleet_file import FleetConfig
 from clipswarm_gcs.sim.faults import Faults
 from clipswarm_gcs.sim.fleet import FakeFleet, VehicleSpec
 from clipswarm_gcs.sim.geo import GeoPoint

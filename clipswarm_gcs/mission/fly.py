@@ -21,7 +21,7 @@ from rich.console import Console
 from rich.table import Table
 
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.fleet.config import FleetConfig, Home, load_fleet
+from clipswarm_gcs.fleet_file import FleetConfig, Home, load_fleet
 from clipswarm_gcs.fleet.display import FleetDisplay
 from clipswarm_gcs.fleet.manager import FleetManager, FlightInterrupted, FlightOptions, FlightReport, \
     PreflightCheck, StartState, check_flyable
@@ -275,7 +275,7 @@ def refly_record(record_path: Path, fleet_path: Path, *, missions: Path, options
                 raise UserError(f"{v['name']} stands {offset:.1f} m from where it flew from in the record; "
                                 f"re-flying needs it within {options.home_tolerance_m:g} m, nothing was armed")
             v["home"] = [float(x) for x in origin_of[v["sysid"]]]
-        from clipswarm_gcs.fleet.config import Limits
+        from clipswarm_gcs.fleet_file import Limits
         from clipswarm_gcs.planning.safety import check
 
         # Resampled 20 Hz setpoints: speeds and accelerations get 5 % slack, distances none.

@@ -16,9 +16,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.fleet.config import Limits, ShowGeometry
+from clipswarm_gcs.fleet_file import Limits, ShowGeometry
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.frames import heading_axes
+from clipswarm_gcs.polygon import points_in_polygon
 
 UP = np.array([0.0, 0.0, 1.0])
 
@@ -45,20 +46,6 @@ def closest_pair(points: np.ndarray) -> tuple[float, int, int]:
     dist, idx = cKDTree(points).query(points, k=2)
     i = int(np.argmin(dist[:, 1]))
     return float(dist[i, 1]), i, int(idx[i, 1])
-
-
-def points_in_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
-    """Even-odd test of (..., 2) points against a polygon (K, 2); vectorised over points."""
-    x, y = points[..., 0], points[..., 1]
-    inside = np.zeros(x.shape, dtype=bool)
-    xj, yj = polygon[-1]
-    for xi, yi in polygon:
-        crosses = (yi > y) != (yj > y)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x_cross = (xj - xi) * (y - yi) / (yj - yi) + xi
-        inside ^= crosses & (x < x_cross)
-        xj, yj = xi, yi
-    return inside
 
 
 def required_spacing(show: ShowGeometry, limits: Limits) -> float:
@@ -107,12 +94,3 @@ def place_formation(formation: Formation, show: ShowGeometry, limits: Limits) ->
                             "move show.center, shrink show.size or widen the geofence")
     return PlacedFormation(targets=targets, normal=normal, scale=scale, prompt=formation.prompt, plane=show.plane)
 
-
-def distance_to_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
-    """Distance (m) from each (..., 2) point to the nearest edge of a polygon (K, 2)."""
-    best = np.full(points.shape[:-1], np.inf)
-    for a, b in zip(polygon, np.roll(polygon, -1, axis=0)):
-        ab = b - a
-        s = np.clip(((points - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
-        best = np.minimum(best, np.linalg.norm(points - (a + s[..., None] * ab), axis=-1))
-    return best

@@ -31,7 +31,7 @@ from time import perf_counter
 import numpy as np
 
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.fleet.config import FleetConfig, Limits
+from clipswarm_gcs.fleet_file import FleetConfig, Limits
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.planning.assign import METHODS, Method, assign
 from clipswarm_gcs.planning.geometry import UP, place_formation

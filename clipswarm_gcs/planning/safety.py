@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from clipswarm_gcs.fleet.config import Limits
-from clipswarm_gcs.planning.geometry import distance_to_polygon, points_in_polygon
+from clipswarm_gcs.fleet_file import Limits
+from clipswarm_gcs.polygon import distance_to_polygon, points_in_polygon
 
 REL_TOL = 1e-6
 """Relative slack on every limit, for floating-point rounding."""

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from ruckig import InputParameter, Result, Ruckig, Trajectory
 
-from clipswarm_gcs.fleet.config import Limits
+from clipswarm_gcs.fleet_file import Limits
 
 _EPS = 1e-9
 

@@ -1,5 +1,7 @@
 """The fleet/show file: which vehicles, where each one stands, where the show is, how hard they may fly.
 
+Planning and flying both read it, so it lives below both and imports neither.
+
 One YAML file (schema below, validated by pydantic) describes a whole show:
 
     version: 1
@@ -31,6 +33,7 @@ from clipswarm_gcs import px4
 from clipswarm_gcs.documents import load_document
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.frames import enu_to_geodetic, geodetic_to_enu
+from clipswarm_gcs.polygon import points_in_polygon
 from clipswarm_gcs.sim.faults import Faults
 
 FORMAT_VERSION = 1
@@ -205,8 +208,6 @@ class FleetConfig(_Model):
         homes = self.homes()
         _check_home_spacing(self.vehicles, homes, self.limits.min_separation)
         if self.limits.geofence is not None:
-            from clipswarm_gcs.planning.geometry import points_in_polygon
-
             outside = ~points_in_polygon(homes[:, :2], np.asarray(self.limits.geofence, float))
             if outside.any():
                 i = int(np.argmax(outside))
