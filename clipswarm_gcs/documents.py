@@ -28,7 +28,8 @@ def _decode(text: str, syntax: Literal["JSON", "YAML"]) -> Any:
 
 def load_document(path: str | Path, what: str, make_it: str, parse: Callable[[Any], T],
                   syntax: Literal["JSON", "YAML"] = "JSON") -> T:
-    """Read `path` as JSON or YAML and `parse` it; a missing, broken or malformed file is a `UserError`.
+    """Read `path` as JSON or YAML and `parse` it; a missing, broken or malformed file, or a folder,
+    is a `UserError`.
 
     `what` names the document ("plan file"), `make_it` says how to get one
     ("run `clipswarm-gcs plan` first"). `parse` may raise `UserError` itself
@@ -39,6 +40,8 @@ def load_document(path: str | Path, what: str, make_it: str, parse: Callable[[An
         data = _decode(path.read_text(), syntax)
     except FileNotFoundError:
         raise UserError(f"{what} {path} does not exist; {make_it}") from None
+    except IsADirectoryError:
+        raise UserError(f"{what} {path} is a folder; name the file itself ({make_it})") from None
     except ValueError as err:
         raise UserError(f"{what} {path} is not valid {syntax} ({err})") from None
     try:

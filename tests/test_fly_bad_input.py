@@ -88,3 +88,21 @@ def test_unknown_policy_and_fault_keys(tmp_path):
     assert result.returncode == 2 and "sitl.faults names 7" in _one_error_line(result)
     result = run_cli("fly", "a diamond", "--fleet", str(fleet), "--policy", "panic", *args)
     assert result.returncode == 2 and "unknown --policy 'panic'" in _one_error_line(result)
+
+
+def test_a_folder_where_a_file_belongs(tmp_path):
+    """--fleet (fly, plan) and --formation naming a folder: one line saying so, exit 2."""
+    formation, missions = str(diamond_file(tmp_path / "f.json", 3)), str(tmp_path / "m")
+    fleet = str(write_fleet(tmp_path / "fleet.yaml", 3))
+    folder = tmp_path / "fleets"
+    folder.mkdir()
+    for what, args in (("fleet file", ["fly", "a diamond", "--fleet", str(folder), "--formation", formation,
+                                       "--missions", missions]),
+                       ("fleet file", ["plan", "--formation", formation, "--fleet", str(folder),
+                                       "--out", str(tmp_path / "p")]),
+                       ("formation file", ["fly", "a diamond", "--fleet", fleet, "--formation", str(folder),
+                                           "--missions", missions])):
+        result = run_cli(*args)
+        assert result.returncode == 2, result.stderr
+        assert f"{what} {folder} is a folder" in _one_error_line(result)
+    assert not (tmp_path / "m").exists() and not (tmp_path / "p").exists()
