@@ -17,7 +17,8 @@ Line kinds (`k`):
     tm      f (field), rows [t, sysid, *values]: telemetry samples received
     event   t, what, sysid (or null), detail
     end     t, outcome, summary
-Times `t` are seconds since the record was opened (monotonic clock).
+Times `t` are seconds since the record was opened (monotonic clock). Floats keep the decimals
+`DECIMALS` gives each value: 1e-7 degrees, millimetres, 0.1 ms.
 """
 
 from __future__ import annotations
@@ -53,11 +54,26 @@ TELEMETRY_FIELDS: dict[str, tuple[str, ...]] = {
 }
 """Telemetry fields and the names of their values, in row order after (t, sysid)."""
 
+SETPOINT_COLUMNS = ("t", "plan_t", "n", "e", "d", "vn", "ve", "vd")
+"""The float columns of a setpoint row, in row order (sysid comes second, after t)."""
+
+DECIMALS: dict[str, int] = {
+    "t": 4, "plan_t": 4,  # s: 0.1 ms
+    "n": 3, "e": 3, "d": 3, "vn": 3, "ve": 3, "vd": 3, "abs_alt_m": 3, "rel_alt_m": 3,  # m, m/s: 1 mm
+    "lat_deg": 7, "lon_deg": 7,  # degrees: 1e-7, PX4's own resolution (about 1 cm)
+    "percent": 1, "voltage_v": 3,
+}
+"""Decimals each recorded float keeps, by value name (setpoint columns, TELEMETRY_FIELDS values):
+fine enough for what PX4 resolves, short enough to keep lines small. Values not named here
+(modes, flags) are stored as they come."""
 
 
-def _round(values: tuple[Any, ...]) -> list[Any]:
-    """Millimetre / 0.1 ms precision is plenty and keeps lines short."""
-    return [round(v, 4) if isinstance(v, float) else v for v in values]
+def _round_sample(name: str, row: tuple[Any, ...]) -> list[Any]:
+    """A telemetry row [t, sysid, *values] rounded as DECIMALS says."""
+    t, sysid, *values = row
+    return [round(t, DECIMALS["t"]), sysid,
+            *(round(v, DECIMALS[n]) if isinstance(v, float) and n in DECIMALS else v
+              for v, n in zip(values, TELEMETRY_FIELDS[name]))]
 
 
 class MissionWriter:
@@ -104,7 +120,7 @@ class MissionWriter:
 
     def event(self, what: str, sysid: int | None = None, **detail: Any) -> None:
         """A state change or a decision: written and flushed at once (events are rare)."""
-        self._write_now({"k": "event", "t": round(self.now(), 4), "what": what, "sysid": sysid,
+        self._write_now({"k": "event", "t": round(self.now(), DECIMALS["t"]), "what": what, "sysid": sysid,
                          "detail": detail})
 
     def setpoints(self, t: Sequence[float], sysids: Sequence[int], plan_t: Sequence[float],
@@ -147,7 +163,7 @@ class MissionWriter:
             lines.append(json.dumps({"k": "sp", "rows": _setpoint_rows(ticks)}, separators=(",", ":")))
         for name, rows in samples.items():
             if rows:
-                lines.append(json.dumps({"k": "tm", "f": name, "rows": [_round(r) for r in rows]},
+                lines.append(json.dumps({"k": "tm", "f": name, "rows": [_round_sample(name, r) for r in rows]},
                                         separators=(",", ":")))
         with self._lock:
             if self._closed:
@@ -164,7 +180,8 @@ class MissionWriter:
         self._stop.set()
         self._flusher.join()
         self.flush()
-        self._write_now({"k": "end", "t": round(self.now(), 4), "outcome": outcome, "summary": summary})
+        self._write_now({"k": "end", "t": round(self.now(), DECIMALS["t"]), "outcome": outcome,
+                         "summary": summary})
         with self._lock:
             self._closed = True
             self._file.close()
@@ -196,7 +213,9 @@ def _setpoint_rows(ticks: list[tuple[Any, ...]]) -> list[list[Any]]:
     plan_t = np.concatenate([np.asarray(k[2], float) for k in ticks])
     ned = np.concatenate([np.asarray(k[3], float).reshape(-1, 3) for k in ticks])
     vel = np.concatenate([np.asarray(k[4], float).reshape(-1, 3) for k in ticks])
-    values = np.round(np.column_stack([t, plan_t, ned, vel]), 4).tolist()
+    columns = np.column_stack([t, plan_t, ned, vel])
+    values = np.column_stack([np.round(c, DECIMALS[name])
+                              for c, name in zip(columns.T, SETPOINT_COLUMNS)]).tolist()
     return [[row[0], sid, None if math.isnan(row[1]) else row[1], *row[2:]]
             for row, sid in zip(values, sysid.tolist())]
 
