@@ -139,6 +139,40 @@ def sitl_fake(
     print(f"stopped {count} vehicle(s)")
 
 
+@sitl.command("px4")
+def sitl_px4(
+    fleet: Path = typer.Option(..., help="Fleet/show YAML: instance i starts at the home of vehicle i, which "
+                                         "needs PX4's sysid i+1 and port (14540+i; 14549 from instance 10)."),
+    build: Optional[Path] = typer.Option(
+        None, help="PX4's build folder, holding bin/px4 (`make px4_sitl_sih` in PX4-Autopilot makes "
+                   "build/px4_sitl_sih). Default: the fleet file's sitl.build, else $CLIPSWARM_PX4_BUILD."),
+    workdir: Optional[Path] = typer.Option(
+        None, help="Folder for the instances' working directories instance_<i> (parameters, logs, "
+                   "out.log, err.log). Default: the build folder, as PX4's own scripts do."),
+) -> None:
+    """Start one PX4 SITL SIH instance per vehicle of FLEET at its home and print where each talks;
+    Ctrl-C stops them (by their PIDs)."""
+    from clipswarm_gcs.fleet.px4_sitl import Px4Fleet, Px4Instance, instance_folder, px4_fleet, serve
+    from clipswarm_gcs.fleet_file import load_fleet
+
+    px4 = px4_fleet(load_fleet(fleet), build, given_as=f"--build or sitl.build in {fleet}")
+    folder = workdir.resolve() if workdir else px4.build
+
+    def show(running: Px4Fleet) -> None:
+        print(f"{len(running.instances)} PX4 SITL SIH instance(s) from {running.build}; Ctrl-C stops them")
+        for inst, pid in zip(running.instances, running.pids):
+            lat, lon, alt = inst.home
+            print(f"instance {inst.index} ({inst.name}): pid {pid}, sysid {inst.sysid}, {inst.url}, "
+                  f"home {lat:.7f} {lon:.7f} {alt:.2f} m, in {instance_folder(folder, inst)}", flush=True)
+
+    def ended(inst: Px4Instance, code: int) -> None:
+        print(f"instance {inst.index} ({inst.name}) ended with exit code {code}; see "
+              f"{instance_folder(folder, inst) / 'err.log'}", file=sys.stderr, flush=True)
+
+    serve(px4, folder, show, ended)
+    print(f"stopped {len(px4.instances)} PX4 instance(s)")
+
+
 @cli.command("plan")
 def plan(
     prompts: Optional[list[str]] = typer.Argument(
@@ -222,7 +256,8 @@ def _flight_options(policy: str, rate: float, max_deviation: float, link_timeout
 def fly(
     prompt: str = typer.Argument(..., help="What the swarm should draw, e.g. \"a diamond\"."),
     fleet: Optional[Path] = typer.Option(
-        None, help="Fleet/show YAML (vehicles with url + sysid, or a `sitl: fake` section; show; limits). "
+        None, help="Fleet/show YAML (vehicles with url + sysid, a `sitl:` section of fake or PX4 SITL "
+                   "vehicles started for the run; show; limits). "
                    "Default: 8 fake vehicles started for the run (sitl/fleet-fake.yaml)."),
     formation: Optional[Path] = typer.Option(None, help="formation.json to fly; skips the search."),
     clip: Optional[str] = typer.Option(None, help="Scorer for the search (see `formation --help`) [bundled]."),

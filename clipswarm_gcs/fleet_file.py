@@ -9,6 +9,7 @@ One YAML file (schema below, validated by pydantic) describes a whole show:
       - {name: drone-1, url: "udpin://127.0.0.1:14540", sysid: 1, home: {east: 0, north: 0}}
       - {url: "udpin://127.0.0.1:14541", sysid: 2, home: {lat: 47.39776, lon: 8.54566}}
     sitl: {kind: fake, count: 8, port_base: 14540, single_port: false, seed: 0, faults: {}}
+                                    # or {kind: px4, build: PX4-Autopilot/build/px4_sitl_sih}
     show: {origin: {lat: 47.397742, lon: 8.545594, alt: 488}, heading: 0, plane: vertical,
            center: [0, 0], altitude: 25, size: 30, hold: 10}
     limits: {min_separation: 3, max_speed_xy: 10, max_speed_up: 2, ...}
@@ -23,11 +24,11 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import (BaseModel, ConfigDict, Field, NonNegativeFloat, PositiveFloat, ValidationError,
-                      model_validator)
+from pydantic import (BaseModel, ConfigDict, Discriminator, Field, NonNegativeFloat, PositiveFloat, Tag,
+                      ValidationError, model_validator)
 
 from clipswarm_gcs import px4
 from clipswarm_gcs.documents import load_document
@@ -101,9 +102,9 @@ class Vehicle(_Model):
         return self
 
 
-class SitlConfig(_Model):
-    """A simulated fleet to start before flying. `faults`: per vehicle (sysid or name, `"*"` for
-    all) the fake autopilot's `Faults` (e.g. `{3: {link_lost_at: 12}, drone-2: {refuse_arming: true}}`);
+class FakeSitl(_Model):
+    """A fake fleet (`clipswarm_gcs.sim`) to start before flying. `faults`: per vehicle (sysid or name,
+    `"*"` for all) the fake autopilot's `Faults` (e.g. `{3: {link_lost_at: 12}, drone-2: {refuse_arming: true}}`);
     `params`: PX4 parameters every fake vehicle boots with (e.g. `{MPC_TKO_SPEED: 3}`)."""
 
     kind: Literal["fake"] = "fake"
@@ -114,6 +115,27 @@ class SitlConfig(_Model):
     spacing: PositiveFloat = DEFAULT_GRID_SPACING
     faults: dict[int | str, Faults] = Field(default_factory=dict)
     params: dict[str, float] = Field(default_factory=dict)
+
+
+class Px4Sitl(_Model):
+    """PX4 SITL SIH instances to start before flying, one per listed vehicle: vehicle i is instance i,
+    so it needs PX4's sysid and port for i. `build`: PX4's build folder (`make px4_sitl_sih` in
+    PX4-Autopilot makes build/px4_sitl_sih), relative to the fleet file; if left out, the environment
+    variable CLIPSWARM_PX4_BUILD names it. `params`: PX4 parameters every instance boots with."""
+
+    kind: Literal["px4"]
+    build: Path | None = None
+    params: dict[str, float] = Field(default_factory=dict)
+
+
+def _sitl_kind(value: Any) -> str:
+    """The `sitl:` section's kind; `fake` when the file leaves it out."""
+    return value.get("kind", "fake") if isinstance(value, dict) else getattr(value, "kind", None)
+
+
+SitlConfig = Annotated[Annotated[FakeSitl, Tag("fake")] | Annotated[Px4Sitl, Tag("px4")],
+                       Discriminator(_sitl_kind)]
+"""The `sitl:` section: a simulated fleet that `fly` starts before and stops after the flight."""
 
 
 class ShowGeometry(_Model):
@@ -187,11 +209,12 @@ class FleetConfig(_Model):
     @model_validator(mode="after")
     def _check(self) -> "FleetConfig":
         if not self.vehicles:
-            if self.sitl is None:
-                raise ValueError("no vehicles: list them under `vehicles`, or give `sitl: {count: N}`")
+            if not isinstance(self.sitl, FakeSitl):
+                raise ValueError("no vehicles: list them under `vehicles` (for `sitl: {kind: px4}`: vehicle i "
+                                 "is PX4 SITL instance i), or give `sitl: {count: N}` for a fake fleet")
             self.vehicles = grid_vehicles(self.sitl.count, spacing=self.sitl.spacing,
                                           port_base=self.sitl.port_base, single_port=self.sitl.single_port)
-        elif self.sitl is not None and self.sitl.count != len(self.vehicles):
+        elif isinstance(self.sitl, FakeSitl) and self.sitl.count != len(self.vehicles):
             raise ValueError(f"sitl.count is {self.sitl.count} but {len(self.vehicles)} vehicles are listed")
         for what, values in (("url and sysid", [(v.url, v.sysid) for v in self.vehicles]),
                              ("name", [v.name for v in self.vehicles])):
@@ -268,10 +291,18 @@ class FleetConfig(_Model):
 
 
 def _describe(error: dict[str, Any]) -> str:
-    where = ".".join(str(p) for p in error["loc"]) or "(top level)"
+    loc = list(error["loc"])
+    if loc[:1] == ["sitl"] and loc[1:2] in (["fake"], ["px4"]):
+        del loc[1]  # the kind pydantic chose, not a field of the file
     msg = error["msg"].removeprefix("Value error, ")
     if error["type"] == "extra_forbidden":
         msg = "unknown field (check its spelling)"
+    elif error["type"] == "union_tag_invalid":
+        loc.append("kind")
+        msg = f"{error['ctx']['tag']!r} is none of {error['ctx']['expected_tags']}"
+    elif error["type"] == "union_tag_not_found":
+        msg = "must be a mapping such as {kind: fake, count: 8} or {kind: px4, build: PATH}"
+    where = ".".join(str(p) for p in loc) or "(top level)"
     return f"{where}: {msg}"
 
 
@@ -326,6 +357,9 @@ def load_fleet(path: str | Path) -> FleetConfig:
     def parse(data: Any) -> FleetConfig:
         if not isinstance(data, dict):
             raise UserError(f"fleet file {path} must be a YAML mapping with `vehicles`, `show`, `limits`")
-        return FleetConfig.from_dict(data, source=str(path))
+        config = FleetConfig.from_dict(data, source=str(path))
+        if isinstance(config.sitl, Px4Sitl) and config.sitl.build is not None:
+            config.sitl.build = Path(path).parent / config.sitl.build.expanduser()
+        return config
 
     return load_document(path, "fleet file", "see sitl/fleet-fake.yaml for an example", parse, syntax="YAML")

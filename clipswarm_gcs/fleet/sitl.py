@@ -1,9 +1,10 @@
-"""The fake fleet a fleet file's `sitl:` section asks for, laid out exactly as the file says.
+"""The fake fleet a fleet file's `sitl: {kind: fake}` section asks for, laid out exactly as the file says.
 
 Each listed vehicle becomes one fake PX4 (`clipswarm_gcs.sim`) that boots at its home,
 has the file's sysid and sends to the port of its URL, so the ground station connects
 to it exactly as it would to PX4 SITL. Faults are keyed by sysid or name; `"*"` gives
-every vehicle the same ones (e.g. packet loss).
+every vehicle the same ones (e.g. packet loss). `sitl: {kind: px4}` starts real PX4 instead:
+`clipswarm_gcs.fleet.px4_sitl`.
 """
 
 from __future__ import annotations
@@ -12,12 +13,14 @@ from urllib.parse import urlsplit
 
 from clipswarm_gcs import px4
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.fleet_file import FleetConfig
+from clipswarm_gcs.fleet_file import FakeSitl, FleetConfig
 from clipswarm_gcs.sim.faults import Faults
 from clipswarm_gcs.sim.fleet import FakeFleet, VehicleSpec
 from clipswarm_gcs.sim.geo import GeoPoint
 
 ALL = "*"
+LOCAL_HOSTS = ("127.0.0.1", "localhost")
+"""Hosts of URLs that simulated vehicles on this machine send to."""
 
 
 def url_port(url: str) -> int:
@@ -33,7 +36,7 @@ def url_port(url: str) -> int:
 
 def fake_faults(config: FleetConfig) -> dict[int, Faults]:
     """Each vehicle's faults from `sitl.faults` (keys: sysid, name or "*")."""
-    assert config.sitl is not None
+    assert isinstance(config.sitl, FakeSitl)
     by_name = {v.name: v.sysid for v in config.vehicles}
     sysids = set(config.sysids)
     out: dict[int, Faults] = {}
@@ -55,8 +58,8 @@ def fake_faults(config: FleetConfig) -> dict[int, Faults]:
 
 def fake_fleet(config: FleetConfig) -> FakeFleet:
     """A FakeFleet (not started) for a fleet file with `sitl: {kind: fake}`."""
-    if config.sitl is None:
-        raise UserError("this fleet file has no `sitl:` section, so there is no fake fleet to start")
+    if not isinstance(config.sitl, FakeSitl):
+        raise UserError("this fleet file has no `sitl: {kind: fake}` section, so there is no fake fleet to start")
     faults = fake_faults(config)
     origin = config.show.origin
     geo = GeoPoint(origin.lat, origin.lon, origin.alt) if origin is not None else \
@@ -64,7 +67,7 @@ def fake_fleet(config: FleetConfig) -> FakeFleet:
     specs = []
     for v, home in zip(config.vehicles, config.homes()):
         host = urlsplit(v.url).hostname
-        if host not in ("127.0.0.1", "localhost"):
+        if host not in LOCAL_HOSTS:
             raise UserError(f"{v.name}: the fake fleet runs on this machine only; its url {v.url} must use "
                             "127.0.0.1")
         try:

@@ -21,17 +21,22 @@ from rich.console import Console
 from rich.table import Table
 
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.fleet_file import FleetConfig, Home, load_fleet
+from clipswarm_gcs.fleet_file import FleetConfig, Home, Px4Sitl, load_fleet
 from clipswarm_gcs.fleet.display import FleetDisplay
 from clipswarm_gcs.fleet.manager import FleetManager, FlightInterrupted, FlightOptions, FlightReport, \
     PreflightCheck, StartState, check_flyable
+from clipswarm_gcs.fleet.px4_sitl import Px4Fleet, px4_fleet
+from clipswarm_gcs.fleet.sitl import fake_fleet
 from clipswarm_gcs.fleet.stream import PlanPath
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.mission.record import RECORD_NAME, MissionRecord, MissionWriter, new_mission_dir
 from clipswarm_gcs.mission.replay import TrackingError, errors_table, tracking_errors
 from clipswarm_gcs.planning.types import Plan
+from clipswarm_gcs.sim.fleet import FakeFleet
 
 EXIT_OK, EXIT_USER, EXIT_ABORTED, EXIT_INTERRUPTED = 0, 2, 3, 130
+PX4_DIR = "px4"
+"""Sub-folder of a mission folder where PX4 SITL instances started for it work and log."""
 RESAMPLING_SLACK = 1.05
 
 
@@ -97,24 +102,32 @@ def preflight_table(checks: list[PreflightCheck]) -> Table:
     return table
 
 
-@contextlib.contextmanager
-def fake_fleet_for(config: FleetConfig, console: Console) -> Iterator[None]:
-    """Run the fake fleet of the file's `sitl:` section (if any) for the duration of the block."""
+def simulated_fleet(config: FleetConfig) -> FakeFleet | Px4Fleet | None:
+    """The fleet the file's `sitl:` section asks for, checked (faults, build, sysids, ports), not started."""
     if config.sitl is None:
-        yield
-        return
-    from clipswarm_gcs.fleet.sitl import fake_fleet
+        return None
+    if isinstance(config.sitl, Px4Sitl):
+        return px4_fleet(config)
+    return fake_fleet(config)
 
-    fake = fake_fleet(config)
-    try:
-        fake.start()
-    except OSError as err:
-        raise UserError(f"cannot start the fake fleet: {err}") from None
-    console.print(f"fake fleet: {len(config.vehicles)} vehicles started (sitl: fake)", style="dim")
-    try:
+
+@contextlib.contextmanager
+def simulated_fleet_for(config: FleetConfig, mission_dir: Path, console: Console) -> Iterator[None]:
+    """Run the file's `sitl:` fleet (if any) for the duration of the block; PX4 SITL instances work
+    and log in `mission_dir/px4/instance_<i>`."""
+    fleet = simulated_fleet(config)
+    with contextlib.ExitStack() as running:
+        if isinstance(fleet, Px4Fleet):
+            running.enter_context(fleet.running(mission_dir / PX4_DIR))
+            console.print(f"PX4 SITL: {len(fleet.instances)} instances started (pids "
+                          f"{', '.join(map(str, fleet.pids))}), logs in {mission_dir / PX4_DIR}", style="dim")
+        elif fleet is not None:
+            try:
+                running.enter_context(fleet)
+            except OSError as err:
+                raise UserError(f"cannot start the fake fleet: {err}") from None
+            console.print(f"fake fleet: {len(config.vehicles)} vehicles started (sitl: fake)", style="dim")
         yield
-    finally:
-        fake.stop()
 
 
 async def fly_fleet(config: FleetConfig, record: MissionWriter, options: FlightOptions,
@@ -168,7 +181,7 @@ def run_flight(config: FleetConfig, fleet_path: Path | None, fleet_text: str,
     record.fleet(fleet_path, fleet_text, config.to_dict())
     outcome, report = "crashed", None
     try:
-        with fake_fleet_for(config, console):
+        with simulated_fleet_for(config, mission_dir, console):
             report, files = asyncio.run(fly_fleet(config, record, options, make_plan, mission_dir, console, live))
         outcome = report.outcome
     except UserError as err:
@@ -217,10 +230,8 @@ def fly_prompt(prompt: str, fleet_path: Path | None, *, formation_path: Path | N
     from clipswarm_gcs.formation.search import SearchParams, check_prompt
 
     config, text = read_fleet(fleet_path)
-    if config.sitl is not None and not dry_run:
-        from clipswarm_gcs.fleet.sitl import fake_fleet
-
-        fake_fleet(config)  # its faults and parameters are checked now, not after the search
+    if not dry_run:
+        simulated_fleet(config)  # checked now, not after the search
     if formation_path is not None:
         formation = Formation.load(formation_path)
     else:
