@@ -69,7 +69,8 @@ def test_record_keeps_each_value_to_its_own_precision(tmp_path):
     lat, lon = 47.39774216666, 8.54559444444
     w.sample("gps", 1, lat, lon, 488.12345, 10.00049)
     w.sample("ned", 1, 1.23456, -2.34567, -5.00049, 0.12345, 0.0, -0.5)
-    w.setpoints([w.now()], [1], [0.98765432], [(1.23456, 2.0, -5.00049)], [(0.12345, 0.0, 0.0)])
+    w.setpoints([w.now()], [1], [0.98765432], [(1.23456, 2.0, -5.00049)], [(0.12345, 0.0, 0.0)],
+                [(0.45678, 0.0, 0.0)])
     w.close("completed")
     rec = MissionRecord.load(tmp_path)
     (gps,) = rec.telemetry["gps"][1]
@@ -77,7 +78,7 @@ def test_record_keeps_each_value_to_its_own_precision(tmp_path):
     assert gps[1:] == [47.3977422, 8.5455944, 488.123, 10.0]
     (ned,) = rec.telemetry["ned"][1]
     assert ned == [1.2346, 1.235, -2.346, -5.0, 0.123, 0.0, -0.5]
-    assert rec.setpoints[1].tolist() == [[1.2346, 0.9877, 1.235, 2.0, -5.0, 0.123, 0.0, 0.0]]
+    assert rec.setpoints[1].tolist() == [[1.2346, 0.9877, 1.235, 2.0, -5.0, 0.123, 0.0, 0.0, 0.457, 0.0, 0.0]]
 
 
 def test_record_cut_mid_line_reads_up_to_the_cut(tmp_path):
