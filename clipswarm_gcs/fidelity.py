@@ -22,8 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
+from clipswarm_gcs.fleet.stream import PlanPath
 from clipswarm_gcs.mission.record import MissionRecord
 from clipswarm_gcs.mission.replay import errors_along
+from clipswarm_gcs.planning.types import Plan
 from clipswarm_gcs.sim.dynamics import GRAVITY, NAN, Airframe, ControlParams, DelayLine, Multicopter, Target
 
 STEP_S = 0.01
@@ -164,3 +166,24 @@ def fidelity_table(rows: list[Comparison]) -> str:
                      f"{c.rms_diff_m:.2f} | {'yes' if c.ok else '**no**'} |")
     return "\n".join(lines)
 
+
+
+def plan_streams(plan: Plan, drag: float, rate_hz: float = 20.0, telemetry_hz: float = 30.0) -> list[Stream]:
+    """Each flying vehicle's offboard stretch of a plan as the fleet manager streams it.
+
+    Setpoints at `rate_hz` with the acceleration feed-forward (plus `drag` times the velocity, as
+    `fleet.stream` sends it); the fake is then flown on them exactly as on PX4's records."""
+    path = PlanPath(plan)
+    t_sp = np.arange(path.start, path.end, 1.0 / rate_hz)
+    t_tm = np.arange(path.start, path.end, 1.0 / telemetry_hz)
+    states = [path.ned_state(t) for t in t_sp]
+    pos = np.stack([s[0] for s in states], 1)  # (N, k, 3)
+    vel = np.stack([s[1] for s in states], 1)
+    acc = np.stack([s[2] for s in states], 1) + drag * vel
+    out = []
+    for i, sid in enumerate(path.sysids):
+        ref = np.stack([np.interp(t_tm, t_sp, pos[i, :, k]) for k in range(3)], 1)
+        telemetry = np.column_stack([t_tm, ref, np.zeros_like(ref)])  # only the first row (at rest) is used
+        out.append(Stream(f"{plan.names[plan.sysids.index(sid)]}", np.column_stack([t_sp, pos[i], vel[i], acc[i]]),
+                          pos[i], telemetry))
+    return out

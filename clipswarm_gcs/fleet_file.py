@@ -165,6 +165,11 @@ class ShowGeometry(_Model):
     csv_fps: PositiveFloat = 4.0
 
 
+TRACKED_LIMITS = {"max_acceleration": 2.0, "max_jerk": 3.0}
+"""Where the PX4-calibrated fake tracks the show within 1 m for 4 % more show time than
+Skybrush's 4 m/s^2 and 5 m/s^3 (scripts/tune_tracking.py); the sitl fleet files use them."""
+
+
 class Limits(_Model):
     """Flight envelope: the planner flies inside it, the safety check enforces it.
 
@@ -197,6 +202,19 @@ class Limits(_Model):
         return self
 
 
+class Airframe(_Model):
+    """What the ground station knows of the vehicles' airframe, to fly them close to the plan.
+
+    `drag`: linear drag per unit mass (1/s). PX4's position controller feeds forward the
+    acceleration it is sent but knows no drag, so a vehicle moving at v lags until its velocity
+    integral carries `drag * v`: metres at show speeds. The stream adds `drag * v` to the
+    acceleration it sends. PX4's SIH airframes have SIH_KDV / SIH_MASS = 1.0; 0 sends the plan's
+    acceleration alone.
+    """
+
+    drag: NonNegativeFloat = 1.0
+
+
 class FleetConfig(_Model):
     """A validated fleet/show file. `vehicles` is always filled (generated from `sitl` if omitted)."""
 
@@ -205,6 +223,7 @@ class FleetConfig(_Model):
     sitl: SitlConfig | None = None
     show: ShowGeometry = ShowGeometry()
     limits: Limits = Limits()
+    airframe: Airframe = Airframe()
 
     @model_validator(mode="after")
     def _check(self) -> "FleetConfig":
@@ -282,7 +301,7 @@ class FleetConfig(_Model):
         """The built-in fleet for demos and `plan` without --fleet: what sitl/fleet-fake.yaml holds
         (8 fake vehicles on a 5 m grid, the show frame anchored at PX4 SITL's default home)."""
         origin = {"lat": px4.SITL_HOME_LAT_DEG, "lon": px4.SITL_HOME_LON_DEG, "alt": px4.SITL_HOME_ALT_M}
-        return cls.grid(DEMO_FLEET_SIZE, show={"origin": origin})
+        return cls.grid(DEMO_FLEET_SIZE, show={"origin": origin}, limits=dict(TRACKED_LIMITS))
 
     @classmethod
     def grid(cls, count: int, **sections: Any) -> "FleetConfig":

@@ -31,13 +31,16 @@ show:
   sample_hz: 10.0       # stored trajectory rate (>= 10)
   csv_fps: 4.0          # Skybrush CSV export rate
 
-limits:                 # Skybrush Studio's safety-check defaults
+limits:                 # Skybrush Studio's safety-check defaults, but acceleration and jerk (see below)
   min_separation: 3.0   # m, centre to centre
   max_speed_xy: 10.0    # m/s
   max_speed_up: 2.0     # m/s
   max_speed_down: 2.0   # m/s
-  max_acceleration: 4.0 # m/s^2
-  max_jerk: 5.0         # m/s^3 (planning only)
+  max_acceleration: 2.0 # m/s^2: with jerk 3, PX4 tracks within 1 m (scripts/tune_tracking.py)
+  max_jerk: 3.0         # m/s^3 (planning only)
   min_altitude: 2.5     # m: below it, vertical motion only
   max_altitude: 150.0   # m
   geofence: null        # or [[east, north], ...] polygon (m)
+
+airframe:               # what the ground station knows of the vehicles, to fly them close to the plan
+  drag: 1.0             # 1/s, linear drag per unit mass, fed forward as drag * velocity (SIH: SIH_KDV / SIH_MASS)

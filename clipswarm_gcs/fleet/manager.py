@@ -368,7 +368,8 @@ class FleetManager:
         if missing:
             raise UserError(f"the plan flies vehicles {missing} that are not connected; re-plan for this fleet")
         self._flying = [self.vehicles[s] for s in path.sysids]  # the others stay on the ground, unarmed
-        self._stream = SetpointStream(self._flying, path, self.record, self.clock, self.options.rate_hz)
+        self._stream = SetpointStream(self._flying, path, self.record, self.clock, self.options.rate_hz,
+                                      drag=self.config.airframe.drag)
         self._path = path
         self._tasks = [asyncio.create_task(self._watchdog(), name="watchdog")]
         outcome = "completed"

@@ -133,7 +133,7 @@ class SetpointStream:
     """
 
     def __init__(self, vehicles: Sequence[Vehicle], path: FlightPath, record: MissionWriter,
-                 clock: Callable[[], float], rate_hz: float) -> None:
+                 clock: Callable[[], float], rate_hz: float, drag: float = 0.0) -> None:
         self._vehicles = list(vehicles)
         self._by_sysid = {v.sysid: v for v in self._vehicles}
         self._index = {sid: i for i, sid in enumerate(path.sysids)}
@@ -141,6 +141,7 @@ class SetpointStream:
         self._record = record
         self._clock = clock
         self.period = 1.0 / rate_hz
+        self._drag = drag  # acceleration sent = the plan's + drag * velocity (see fleet_file.Airframe)
         self.plan_clock = PlanClock(path.start)
         self._holds: dict[int, Sequence[float]] = {}
         self._following: set[int] = set()
@@ -176,7 +177,8 @@ class SetpointStream:
         t_plan, rate = self.plan_clock(now)
         if self._following:  # a plan flown at `rate` has velocities times rate, accelerations times rate^2
             pos, vel, acc = self._path.ned_state(t_plan)
-            pos_rows, vel_rows, acc_rows = pos.tolist(), (vel * rate).tolist(), (acc * rate * rate).tolist()
+            vel = vel * rate
+            pos_rows, vel_rows, acc_rows = pos.tolist(), vel.tolist(), (acc * rate * rate + self._drag * vel).tolist()
         times: list[float] = []
         sids: list[int] = []
         plan_ts: list[float] = []

@@ -1,0 +1,59 @@
+"""Limits against tracking on the calibrated fake: how long the show, how far off the plan.
+
+    python scripts/tune_tracking.py [--fleet sitl/fleet-px4.yaml] [--formation FILE]
+        [--acc 3 2 1.5] [--jerk 5 3 2] [--drag 1.0]
+
+Plans the show for each (max_acceleration, max_jerk) pair, streams it as `fly` does (20 Hz, with
+acceleration and drag feed-forward) through the fake's PX4 model and prints the show's length
+against the first pair's and the worst tracking error of any vehicle. The model is the one the
+fidelity test checks against PX4 SITL (scripts/fidelity.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+from pathlib import Path
+
+import numpy as np
+
+from clipswarm_gcs.fidelity import fly_stream, plan_streams
+from clipswarm_gcs.fleet_file import load_fleet
+from clipswarm_gcs.formation.types import Formation
+from clipswarm_gcs.planning.planner import plan_show
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def worst_error(plan, drag: float) -> float:
+    worst = 0.0
+    for s in plan_streams(plan, drag):
+        flown = fly_stream(s)
+        ref = np.stack([np.interp(s.telemetry[:, 0], s.setpoints[:, 0], s.reference[:, k]) for k in range(3)], 1)
+        worst = max(worst, float(np.linalg.norm(flown - ref, axis=1).max()))
+    return worst
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--fleet", type=Path, default=ROOT / "sitl" / "fleet-px4.yaml")
+    parser.add_argument("--formation", type=Path, default=ROOT / "tests" / "data" / "px4-sitl" / "diamond-5" / "formation.json")
+    parser.add_argument("--acc", type=float, nargs="+", default=[3.0, 2.0, 1.5])
+    parser.add_argument("--jerk", type=float, nargs="+", default=[5.0, 3.0, 2.0])
+    parser.add_argument("--drag", type=float, nargs="+", default=[0.0, 1.0])
+    args = parser.parse_args()
+    fleet = load_fleet(args.fleet)
+    formation = Formation.load(args.formation)
+    print("| max_acceleration | max_jerk | drag feed-forward | show (s) | vs first | worst tracking (m) |")
+    print("|---|---|---|---|---|---|")
+    first = None
+    for acc, jerk, drag in itertools.product(args.acc, args.jerk, args.drag):
+        limits = fleet.limits.model_copy(update={"max_acceleration": acc, "max_jerk": jerk})
+        plan = plan_show(fleet.model_copy(update={"limits": limits}), [formation])
+        first = first or plan.duration
+        print(f"| {acc:g} | {jerk:g} | {drag:g} | {plan.duration:.1f} | {plan.duration / first:.2f} | "
+              f"{worst_error(plan, drag):.2f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
