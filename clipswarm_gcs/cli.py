@@ -2,7 +2,8 @@
 
 Each subcommand is one stage of text -> formation -> plan -> flight -> record,
 so that each can be run alone. User mistakes (`UserError`) become one line on
-stderr and exit code 2.
+stderr and exit code 2, and so do usage mistakes (unknown option or command,
+bad or missing value): click's usage message, its `--help` hint and exit code 2.
 """
 
 from __future__ import annotations
@@ -11,7 +12,6 @@ import sys
 from pathlib import Path
 from typing import Optional
 
-import click
 import typer
 
 from clipswarm_gcs.errors import UserError
@@ -287,17 +287,26 @@ def replay(
     replay_report(record, out=out, plots=plots, animation=animate, fps=fps, console=console)
 
 
+# The ClickException base of the click that typer parses with: the click package up to typer 0.25,
+# typer's own copy (typer._click) from 0.26 on. Taken from typer's public BadParameter, it is right for both.
+_ClickException: type[Exception] = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException")
+
+
 def app() -> None:
-    """Console-script entry point: run the CLI, report user errors in one line."""
+    """Console-script entry point: run the CLI, report user and usage errors without a traceback.
+
+    Standalone mode is off so that `UserError` reaches this handler; click's own handling is then
+    redone here, with whichever click typer brings.
+    """
     try:
         code = cli(standalone_mode=False)
     except UserError as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
-    except click.ClickException as err:
+    except _ClickException as err:
         err.show()
         sys.exit(err.exit_code)
-    except click.exceptions.Abort:
+    except typer.Abort:
         print("aborted", file=sys.stderr)
         sys.exit(130)
     sys.exit(code if isinstance(code, int) else 0)
