@@ -1,17 +1,20 @@
 # Two commands for a newcomer: `make demo` (the main job) and `make test` (the test suite).
-# Both first make a local venv once (.venv) and install the project into it.
-VENV   := .venv
-BIN    := $(VENV)/bin
-STAMP  := $(VENV)/.installed-stamp
-PYTHON ?= python3
+# Both first make a local venv once (.venv) and install the project into it, pinned to the versions
+# the tests last passed with (constraints.txt; `CONSTRAINTS=` installs without them).
+VENV        := .venv
+BIN         := $(VENV)/bin
+STAMP       := $(VENV)/.installed-stamp
+PYTHON      ?= python3
+CONSTRAINTS ?= constraints.txt
+NEXT        := .venv-next
 
-.PHONY: demo test setup clean
+.PHONY: demo test setup clean constraints
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test]'
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check $(if $(CONSTRAINTS),-c $(CONSTRAINTS)) -e '.[test]'
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -20,5 +23,16 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest
 
+# Maintainers: move constraints.txt forward to the newest releases pyproject.toml allows. They are
+# installed in a fresh venv and written only once the whole test suite passes on them.
+constraints:
+	rm -rf $(NEXT)
+	$(MAKE) test VENV=$(NEXT) CONSTRAINTS=
+	{ echo '# The exact versions `make test` last passed with; make setup, test and demo install against them.'; \
+	  echo "# Made by \`make constraints\` (see the README) on $$($(NEXT)/bin/python -c \
+	    'import platform as p; print("Python", p.python_version(), p.system(), p.machine())')."; \
+	  $(NEXT)/bin/python -m pip freeze --exclude-editable; } > constraints.txt
+	rm -rf $(NEXT)
+
 clean:
-	rm -rf $(VENV) runs plans
+	rm -rf $(VENV) $(NEXT) runs plans
