@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import itertools
 import json
+import math
 import os
 import signal
 import subprocess
@@ -12,12 +12,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import yaml
 
 from clipswarm_gcs.mission.record import MissionRecord
-from clipswarm_gcs.frames import ned_to_enu
-from clipswarm_gcs.planning.types import Plan
+from clipswarm_gcs.mission.replay import closest_flown
 from clipswarm_gcs.sim import free_udp_ports
 
 ORIGIN = {"lat": 47.397742, "lon": 8.545594, "alt": 488.0}
@@ -100,23 +98,9 @@ def only_record(missions: Path) -> MissionRecord:
 
 
 def min_separation_flown(rec: MissionRecord) -> float:
-    """Closest approach of any two vehicles in the air, from telemetry (show frame), 10 Hz grid."""
-    plan = Plan.from_dict(rec.plan)
-    tracks = {sid: rec.track(sid) for sid in plan.sysids}
-    tracks = {sid: t for sid, t in tracks.items() if len(t) > 1}
-    t0 = max(t[0, 0] for t in tracks.values())
-    t1 = min(t[-1, 0] for t in tracks.values())
-    grid = np.arange(t0, t1, 0.1)
-    pos = {}
-    for sid, t in tracks.items():
-        enu = ned_to_enu(t[:, 1:4], plan.homes[plan.sysids.index(sid)])
-        pos[sid] = np.stack([np.interp(grid, t[:, 0], enu[:, k]) for k in range(3)], axis=1)
-    best = np.inf
-    for a, b in itertools.combinations(pos, 2):
-        airborne = (pos[a][:, 2] > 0.5) | (pos[b][:, 2] > 0.5)
-        if airborne.any():
-            best = min(best, float(np.linalg.norm(pos[a] - pos[b], axis=1)[airborne].min()))
-    return best
+    """Closest approach of two vehicles, one of them in the air, from telemetry (as replay measures it)."""
+    closest = closest_flown(rec)
+    return math.inf if closest is None else closest.distance_m
 
 
 def last_value(rec: MissionRecord, field: str, sysid: int) -> Any:

@@ -9,7 +9,7 @@ import pytest
 from fly_support import ever, last_value, min_separation_flown, only_record, run_cli, write_fleet
 
 from clipswarm_gcs.mission.record import RECORD_NAME, MissionRecord
-from clipswarm_gcs.mission.replay import tracking_errors
+from clipswarm_gcs.mission.replay import closest_flown, touchdowns, tracking_errors
 from clipswarm_gcs.planning.types import Plan
 
 SEARCH = ["--iterations", "2", "--population", "60"]
@@ -47,6 +47,10 @@ def test_flies_the_diamond_and_lands_everyone(flown):
         assert last_value(rec, "landed", sid) == "ON_GROUND"
     assert rec.end["summary"]["landed"] == [1, 2, 3, 4, 5] and rec.end["summary"]["unaccounted"] == []
     assert min_separation_flown(rec) > 1.5  # the plan keeps 2 m; tracking errors eat a little of it
+    # PX4 lands each one from a settled low hover over its home, and it touches down there
+    assert {e["sysid"] for e in rec.events_of("settled") if e["detail"]["settled"]} == {1, 2, 3, 4, 5}
+    landed_at = touchdowns(rec)
+    assert sorted(landed_at) == [1, 2, 3, 4, 5] and max(landed_at.values()) < 0.5, landed_at
     assert "bundled:shape-clip" in result.stderr
     assert (rec.path.parent / "plan.json").is_file() and (rec.path.parent / "skybrush.zip").is_file()
 
@@ -69,7 +73,8 @@ def test_record_is_complete(flown):
     for what in ("connected", "preflight", "phase", "command"):
         assert what in whats
     phases = [e["detail"]["phase"] for e in rec.events if e["what"] == "phase"]
-    assert phases[:3] == ["arming", "takeoff", "offboard"] and "hold" in phases and phases[-1] == "landing"
+    assert phases[:3] == ["arming", "takeoff", "offboard"] and "hold" in phases
+    assert phases[-3:] == ["descend", "settling", "landing"]
 
 
 def test_replay_reports_the_tracking_errors_and_draws(flown):
@@ -81,6 +86,10 @@ def test_replay_reports_the_tracking_errors_and_draws(flown):
     assert "tracking error" in result.stderr and "outcome completed" in result.stderr
     for e in tracking_errors(rec):
         assert f"{e.mean_m:.3f}" in result.stderr and f"{e.max_m:.3f}" in result.stderr
+    assert "touchdown m" in result.stderr
+    flown = closest_flown(rec)
+    assert f"flown {flown.distance_m:.2f} m" in result.stderr
+    assert f"closest pair: planned {Plan.from_dict(rec.plan).safety.min_distance:.2f} m" in result.stderr
     assert (rec.path.parent / "replay" / "tracks.png").stat().st_size > 10_000
     assert (rec.path.parent / "replay" / "errors.png").stat().st_size > 10_000
     assert gif.read_bytes()[:6] == b"GIF89a"

@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import signal
 
+import numpy as np
 import pytest
 import yaml
 from fly_support import FAST_PX4, ORIGIN, diamond_file, ever, last_value, min_separation_flown, only_record, \
     run_cli, run_cli_and_signal, write_fleet
 
-from clipswarm_gcs.mission.replay import tracking_errors
+from clipswarm_gcs.formation.types import Formation
+from clipswarm_gcs.mission.replay import closest_flown, tracking_errors
 from clipswarm_gcs.sim import FakeFleet, VehicleSpec
 from clipswarm_gcs.sim.geo import GeoPoint
 
@@ -171,3 +173,28 @@ def test_vehicle_off_its_trajectory_lands_the_others_hold_then_land(tmp_path, fo
     assert rec.events_of("homeward")
     assert_others_down_safely(rec, SYSIDS)
     assert rec.end["summary"]["unaccounted"] == []
+
+
+def test_two_vehicles_too_close_both_hold_then_everyone_lands(tmp_path):
+    """Three vehicles in a row 4 m apart; drone-1 flies every offboard setpoint 2.6 m east, towards
+    drone-2 (it stays within --max-deviation, 3 m, so only the pair monitor can catch it)."""
+    row = Formation(positions=np.array([(10, 50), (50, 50), (90, 50)], float), prompt="a row", score=1.0)
+    fleet = write_fleet(tmp_path / "fleet.yaml", 3, faults={1: {"setpoint_offset_m": [0.0, 2.6, 0.0]}})
+    missions = tmp_path / "missions"
+    result = run_cli("fly", "a row", "--fleet", str(fleet), "--formation", str(row.save(tmp_path / "row.json")),
+                     "--missions", str(missions), "--no-live")
+    assert result.returncode == 3, result.stderr[-3000:]
+    rec = only_record(missions)
+    (fault,) = rec.events_of("fault")
+    assert fault["detail"]["fault"] == "too_close" and {fault["sysid"], fault["detail"]["peer"]} == {1, 2}
+    (policy,) = policy_events(rec)
+    assert policy["detail"]["reason"].startswith("too_close (vehicles")
+    assert policy["detail"]["now"] == {"1": "hold", "2": "hold", "3": "hold"}
+    assert policy["detail"]["then"] == {"1": "land", "2": "land", "3": "land"}
+    held = {e["sysid"] for e in rec.events_of("command") if e["detail"]["command"] == "hold"}
+    assert held == {1, 2}  # the pair in PX4 Hold; drone-3 held on its setpoint and went home along the plan
+    flown = closest_flown(rec)
+    assert set(flown.sysids) == {1, 2} and flown.distance_m < 2.0  # they really came that close
+    for sid in (1, 2, 3):
+        assert last_value(rec, "landed", sid) == "ON_GROUND" and last_value(rec, "armed", sid) is False
+    assert rec.end["summary"]["landed"] == [1, 2, 3] and rec.end["summary"]["unaccounted"] == []

@@ -59,3 +59,13 @@ def test_vehicles_still_on_the_ground_stay_there_while_others_fly():
     r = decide(Policy.DEFAULT, FaultEvent(Fault.TAKEOFF_FAILED, 1), airborne={2, 3}, armed={1, 2, 3})
     assert r.now == {1: Action.DISARM, 2: Action.HOLD, 3: Action.HOLD, 4: Action.NONE}
     assert r.then == {2: Action.LAND, 3: Action.LAND}
+
+
+@pytest.mark.parametrize("policy", list(Policy))
+def test_a_pair_too_close_holds_then_lands_whatever_the_policy(policy):
+    r = decide(policy, FaultEvent(Fault.TOO_CLOSE, 2, "1.4 m apart", peer=3))
+    assert r.now[2] is Action.HOLD and r.now[3] is Action.HOLD
+    assert r.then[2] is Action.LAND and r.then[3] is Action.LAND
+    assert r.reason == "too_close (vehicles 2 and 3): 1.4 m apart"
+    others = {r.now[1], r.now[4]}
+    assert others == {decide(policy, FaultEvent(Fault.INTERRUPT, None)).now[1]}  # as for a fleet-wide fault

@@ -12,7 +12,8 @@ from clipswarm_gcs.fleet.config import FleetConfig
 from clipswarm_gcs.fleet.stream import PlanPath
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.mission.record import RECORD_NAME, MissionRecord, MissionWriter
-from clipswarm_gcs.mission.replay import animate_record, plot_record, recorded_plan, tracking_errors
+from clipswarm_gcs.frames import enu_to_ned
+from clipswarm_gcs.mission.replay import animate_record, closest_flown, plot_record, recorded_plan, tracking_errors
 from clipswarm_gcs.planning.planner import plan_show
 
 OFFSET = 0.25  # metres vehicle 1 flies north of its setpoint
@@ -119,3 +120,27 @@ def test_only_a_completed_record_flies_again(plan, tmp_path):
     (tmp_path / "short.jsonl").write_text("\n".join(head) + "\n")
     with pytest.raises(UserError, match="no plan line"):
         plot_record(MissionRecord.load(tmp_path / "short.jsonl"), tmp_path)
+
+
+def test_closest_pair_flown_counts_the_air_and_only_known_positions(plan, tmp_path):
+    """All hover 5 m up, but drone-2 flies to 1.5 m of drone-1 at t = 4 s; drone-3 and drone-4 stand
+    0.5 m apart on the ground; while drone-1 is silent (6-8 s) drone-2 passes where it was last heard."""
+    homes = {sid: plan.homes[i] for i, sid in enumerate(plan.sysids)}
+    clock = StepClock()
+    w = MissionWriter(tmp_path / RECORD_NAME, clock=clock, flush_interval=3600)
+    w.plan(plan.to_dict())
+    for t in np.arange(0.0, 10.0, 1 / 30):
+        clock.t = t
+        west = np.clip((t - 2.0) / 2.0, 0.0, 1.0) * 2.5  # drone-2 from 4 m east of drone-1 to 1.5 m
+        if 6.5 < t < 7.5:
+            west = 3.5
+        where = {1: homes[1] + [0, 0, 5], 2: homes[2] + [-west, 0, 5], 3: homes[3], 4: homes[3] + [0.5, 0, 0]}
+        for sid, enu in where.items():
+            if sid == 1 and 6.0 < t < 8.0:
+                continue
+            w.sample("ned", sid, *enu_to_ned(enu, homes[sid]), 0.0, 0.0, 0.0)
+    w.close("completed")
+    closest = closest_flown(MissionRecord.load(tmp_path / RECORD_NAME))
+    assert closest.sysids == (1, 2)
+    assert closest.distance_m == pytest.approx(1.5, abs=1e-3)
+    assert closest.t == pytest.approx(4.0, abs=0.11)

@@ -5,7 +5,7 @@ import pytest
 from ruckig import InputParameter, Ruckig, Trajectory
 
 from clipswarm_gcs.fleet.config import Limits
-from clipswarm_gcs.planning.planner import plan_show
+from clipswarm_gcs.planning.planner import LAND_HOVER_M, plan_show
 from clipswarm_gcs.planning.trajectory import Profiles, _pieces, capt_move, line_moves
 
 from plan_cases import diamond, fleet, jittered_grid
@@ -128,11 +128,19 @@ def test_every_phase_of_a_show_ends_where_it_should(plane):
             moved = np.linalg.norm(plan.positions[k1] - plan.positions[k0], axis=1) > 1e-3
             assert (np.linalg.norm(plan.positions[k1 - 1] - plan.positions[k1], axis=1)[moved] > 0).all()
     names = [p.name for p in plan.phases]
-    assert names[0] == "takeoff" and names[-1] == "land" and "transit" in names and "return" in names
+    assert names[0] == "takeoff" and names[-2:] == ["descend", "land"] and "transit" in names and "return" in names
     # takeoff is vertical: nobody moves sideways until its end
     k1 = round(plan.phases[0].t_end * hz)
     np.testing.assert_allclose(plan.positions[:k1 + 1, :, :2], np.broadcast_to(homes[:, :2], (k1 + 1, 12, 2)),
                                atol=1e-4)
+    # the way down is vertical too, under the floor of sideways motion, to a low hover over each home
+    descend, land = plan.phases[-2:]
+    k0 = round(descend.t_start * hz)
+    down = plan.positions[k0:, plan.active]
+    assert (down[0, :, 2] > plan.limits["min_altitude"]).all() and LAND_HOVER_M < plan.limits["min_altitude"]
+    np.testing.assert_allclose(down[..., :2], np.broadcast_to(homes[plan.active, :2], down[..., :2].shape), atol=1e-4)
+    hover = plan.state_at(land.t_start)[0][plan.active]
+    np.testing.assert_allclose(hover, homes[plan.active] + [0, 0, LAND_HOVER_M], atol=1e-4)
 
 
 def test_replanning_from_the_air_starts_from_the_given_state():

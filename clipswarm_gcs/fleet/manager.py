@@ -2,13 +2,15 @@
 
 Sequence: connect (every listed sysid, or an error naming the missing ones) ->
 preflight (health, home, battery, position: a report per vehicle) -> arm ->
-take off -> stream setpoints -> offboard -> follow the plan -> land -> disarm.
+take off -> stream setpoints -> offboard -> follow the plan down to a low hover
+over each home -> settle there (`landing.py`) -> land -> disarm.
 
 One asyncio task streams the setpoints of every vehicle at a steady rate (20 Hz
 by default, ten times PX4's 2 Hz minimum; `stream.py`); a watchdog task turns a lost link, a vehicle off its trajectory or
-out of offboard, and Ctrl-C into a `FaultEvent`; the flow checks for faults
-between steps (so no command is left half-done) and hands them to the fleet
-policy (`policy.py`), whose decision is carried out to the end and recorded.
+out of offboard, two vehicles too close (`separation.py`), and Ctrl-C into a
+`FaultEvent`; the flow checks for faults between steps (so no command is left
+half-done) and hands them to the fleet policy (`policy.py`), whose decision is
+carried out to the end and recorded.
 
 Only systems listed in the fleet file get plugins, so nothing is ever sent to
 any other system seen on a link; those are recorded as ignored.
@@ -30,7 +32,9 @@ from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkConnectio
 
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.fleet.config import FleetConfig
+from clipswarm_gcs.fleet.landing import Touchdowns, settle
 from clipswarm_gcs.fleet.policy import Action, Fault, FaultEvent, Policy, Response, respond
+from clipswarm_gcs.fleet.separation import SeparationMonitor
 from clipswarm_gcs.fleet.vehicle import CommandFailed, Vehicle
 from clipswarm_gcs.mission.record import MissionWriter
 from clipswarm_gcs.fleet.stream import FlightPath, SetpointStream
@@ -162,6 +166,8 @@ class FleetManager:
         self._waiting_to_land: set[int] = set()
         self._blocked_by: dict[int, list[int]] = {}
         self._landing_sent: set[int] = set()
+        self._touchdowns = Touchdowns(record)
+        self._separation: SeparationMonitor | None = None
         self._log_seen: dict[str, tuple[float, int]] = {}
         self.phase = "connecting"  # what the screen shows; phases of the flight are also recorded
         self.progress = 0.0
@@ -370,6 +376,7 @@ class FleetManager:
         self._flying = [self.vehicles[s] for s in path.sysids]  # the others stay on the ground, unarmed
         self._stream = SetpointStream(self._flying, path, self.record, self.clock, self.options.rate_hz)
         self._path = path
+        self._separation = SeparationMonitor(path.origins, self.config.limits.min_separation)
         self._tasks = [asyncio.create_task(self._watchdog(), name="watchdog")]
         outcome = "completed"
         try:
@@ -385,6 +392,7 @@ class FleetManager:
             await self._carry_out(f.event)
         finally:
             await self._stop_tasks()
+            self._touchdowns.update([v.state for v in self._flying])
         return self._report(outcome)
 
     async def _stop_tasks(self) -> None:
@@ -489,10 +497,13 @@ class FleetManager:
                 v.state.status = self.phase
             await asyncio.sleep(0.05)
         self._following_since = None
-        self._set_phase("landing", 1.0)
+        self._set_phase("settling", 1.0)
 
     async def _land(self, sysids: list[int]) -> None:
-        """Land these vehicles where they are (over their homes at the plan's end), then disarm."""
+        """Land these vehicles once they have settled on the plan's last hover, low over their homes;
+        then disarm."""
+        await settle([self.vehicles[s] for s in sysids], self.clock, self.record, self._raise_pending)
+        self._set_phase("landing")
         for sid in sysids:
             self._stream.release(sid) if self._stream else None
         await self._all({sid: self.vehicles[sid].land for sid in sysids}, Fault.COMMAND_FAILED)
@@ -524,10 +535,11 @@ class FleetManager:
 
     # --- watchdog ----------------------------------------------------------------------------
     async def _watchdog(self) -> None:
-        """10 Hz: lost links, vehicles off their setpoint or kicked out of offboard."""
+        """10 Hz: lost links, vehicles off their setpoint or kicked out of offboard, pairs too close."""
         o = self.options
         while True:
             now = self.clock()
+            self._touchdowns.update([v.state for v in self._flying])
             for v in self._ordered():
                 s, sid = v.state, v.sysid
                 # Telemetry age, not MAVSDK's heartbeat-based state: heartbeats come at 1 Hz, so on
@@ -559,11 +571,25 @@ class FleetManager:
                     self._off_since.pop(sid, None)
                     s.status = "faulty"
                     self._fault(FaultEvent(bad[0], sid, bad[1]))
+            self._watch_separation()
             await asyncio.sleep(0.1)
+
+    def _watch_separation(self) -> None:
+        """Every pair of vehicles heard from, one of them in the air: nearer than min_separation is a fault."""
+        assert self._separation is not None
+        known = [v for v in self._ordered() if v.state.ned is not None and v.sysid not in self._lost]
+        ned = np.array([v.state.ned for v in known], float).reshape(-1, 3)
+        conflicts = self._separation.check([v.sysid for v in known], ned,
+                                           np.array([v.state.airborne for v in known], bool))
+        for c in conflicts:
+            for sid in (c.lower, c.upper):
+                self.vehicles[sid].state.status = "faulty"
+            self._fault(FaultEvent(Fault.TOO_CLOSE, c.lower, f"{c.distance_m:.2f} m apart, below min_separation "
+                                   f"{self._separation.min_separation:g} m", peer=c.upper))
 
     def _fault(self, event: FaultEvent) -> None:
         """Record a fault; unless the policy already runs, the flow acts on it at its next step."""
-        self.record.event("fault", sysid=event.sysid, fault=event.fault.value, detail=event.detail)
+        self.record.event("fault", sysid=event.sysid, fault=event.fault.value, detail=event.detail, peer=event.peer)
         self._fault_log.append(event.describe())
         self.on_message(f"fault: {event.describe()}", "bold red")
         if not self._policy_running:
@@ -591,7 +617,7 @@ class FleetManager:
             self._faults.get_nowait()
         self._following_since = None
         t_fault = self._stream.plan_clock.freeze(self.clock()) if self._stream is not None else None
-        faulty = {event.sysid} if event.sysid is not None else set()
+        faulty = event.vehicles
         response = respond(self.options.policy, event, vehicles=set(self.vehicles), airborne=self._airborne(),
                            armed={s for s, v in self.vehicles.items() if v.state.armed},
                            reachable=self._reachable())
@@ -734,7 +760,7 @@ class FleetManager:
         deadline = self.clock() + abs(target - t_from) + 30.0
         while not stream.plan_clock.reached(self.clock()) and self.clock() < deadline:
             await asyncio.sleep(0.05)
-        await asyncio.sleep(1.0)  # let them settle on the hover points over their homes
+        await settle([self.vehicles[s] for s in sysids if s not in self._lost], self.clock, self.record)
         for sid in [s for s in sysids if s not in self._lost]:
             self._release(sid)
             self._waiting_to_land.add(sid)

@@ -1,8 +1,9 @@
 """What the fleet does when something goes wrong: a pure decision, carried out by the manager.
 
-A fault (Ctrl-C, a lost link, a vehicle off its trajectory, a refused command, a
-failed preflight) goes in; per-vehicle actions come out, in two steps: `now`, and
-`then` once the faulty vehicles are down (or out of reach) or the hold time is up.
+A fault (Ctrl-C, a lost link, a vehicle off its trajectory, two vehicles too close,
+a refused command, a failed preflight) goes in; per-vehicle actions come out, in two
+steps: `now`, and `then` once the faulty vehicles are down (or out of reach) or the
+hold time is up.
 Keeping the decision apart from MAVSDK makes every policy testable without flying.
 """
 
@@ -25,6 +26,7 @@ class Fault(str, Enum):
     INTERRUPT = "interrupt"  # Ctrl-C / SIGTERM
     LINK_LOST = "link_lost"  # no heartbeat / telemetry for the link timeout
     OFF_TRACK = "off_track"  # farther than the allowed distance from its setpoint
+    TOO_CLOSE = "too_close"  # two vehicles nearer each other than min_separation (telemetry)
     PREFLIGHT = "preflight_failed"
     ARM_REFUSED = "arm_refused"
     TAKEOFF_FAILED = "takeoff_failed"
@@ -45,9 +47,16 @@ class FaultEvent:
     fault: Fault
     sysid: int | None  # None: the whole fleet (Ctrl-C, a fleet-wide preflight failure)
     detail: str = ""
+    peer: int | None = None  # the other vehicle of a pair (TOO_CLOSE: sysid is the lower one)
+
+    @property
+    def vehicles(self) -> set[int]:
+        """The faulty vehicles: none, one, or a pair."""
+        return {s for s in (self.sysid, self.peer) if s is not None}
 
     def describe(self) -> str:
-        who = f"vehicle {self.sysid}" if self.sysid is not None else "fleet"
+        who = (f"vehicles {self.sysid} and {self.peer}" if self.peer is not None
+               else f"vehicle {self.sysid}" if self.sysid is not None else "fleet")
         return f"{self.fault.value} ({who})" + (f": {self.detail}" if self.detail else "")
 
 
@@ -85,9 +94,15 @@ def respond(
 
     Vehicles on the ground never take off because of a fault: armed ones are
     disarmed, the rest left alone. Vehicles out of reach get NONE (PX4's own
-    failsafe decides for them). Airborne vehicles follow the policy.
+    failsafe decides for them). Airborne vehicles follow the policy, except the
+    two of a TOO_CLOSE pair: whatever the policy, both hold where they are, then
+    land (the manager lands the lower one first: a landing waits while another
+    vehicle is below it). Landing or returning at once could take one through
+    the other: the upper one would come down on the lower one, and PX4's return
+    climbs first.
     """
-    faulty = {event.sysid} if event.sysid is not None else set()
+    faulty = event.vehicles
+    pair = faulty if event.fault is Fault.TOO_CLOSE else set()
     now: dict[int, Action] = {}
     then: dict[int, Action] = {}
     for sysid in sorted(vehicles):
@@ -95,6 +110,8 @@ def respond(
             now[sysid] = Action.NONE
         elif sysid not in airborne:
             now[sysid] = Action.DISARM if sysid in armed else Action.NONE
+        elif sysid in pair:
+            now[sysid], then[sysid] = Action.HOLD, Action.LAND
         elif policy is Policy.LAND_ALL:
             now[sysid] = Action.LAND
         elif policy is Policy.RETURN_ALL:

@@ -28,7 +28,7 @@ from clipswarm_gcs.fleet.manager import FleetManager, FlightInterrupted, FlightO
 from clipswarm_gcs.fleet.stream import PlanPath
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.mission.record import RECORD_NAME, MissionRecord, MissionWriter, new_mission_dir
-from clipswarm_gcs.mission.replay import TrackingError, errors_table, tracking_errors
+from clipswarm_gcs.mission.replay import TrackingError, errors_table, touchdowns, tracking_errors
 from clipswarm_gcs.planning.types import Plan
 
 EXIT_OK, EXIT_USER, EXIT_ABORTED, EXIT_INTERRUPTED = 0, 2, 3, 130
@@ -43,6 +43,7 @@ class MissionResult:
     plan_files: dict[str, Path] = field(default_factory=dict)
     report: FlightReport | None = None
     errors: list[TrackingError] = field(default_factory=list)
+    touchdowns: dict[int, float] = field(default_factory=dict)  # sysid -> metres from home
 
 
 def read_fleet(path: Path | None) -> tuple[FleetConfig, str]:
@@ -186,16 +187,16 @@ def run_flight(config: FleetConfig, fleet_path: Path | None, fleet_text: str,
             summary = {"landed": report.landed, "unaccounted": report.unaccounted, "faults": report.faults,
                        "decisions": report.decisions, "stream": report.streamed}
         record.close(outcome, **summary)
-    errors = tracking_errors(MissionRecord.load(record.path))
+    flown = MissionRecord.load(record.path)
     code = {"completed": EXIT_OK, "interrupted": EXIT_INTERRUPTED}.get(outcome, EXIT_ABORTED)
-    return MissionResult(mission_dir, outcome, code, files, report, errors)
+    return MissionResult(mission_dir, outcome, code, files, report, tracking_errors(flown), touchdowns(flown))
 
 
 def print_result(result: MissionResult, config: FleetConfig, console: Console) -> None:
     r = result.report
     names = {v.sysid: v.name for v in config.vehicles}
     if result.errors:
-        console.print(errors_table(result.errors, names))
+        console.print(errors_table(result.errors, names, result.touchdowns))
     if r is not None:
         for text in r.faults:
             console.print(f"fault: {text}", style="red")

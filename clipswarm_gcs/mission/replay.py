@@ -3,6 +3,9 @@
 - `tracking_errors`: per vehicle, the distance between each telemetry position and the
   setpoint in force at that moment, while the vehicle followed the plan (mean, max), and
   the same over the last second of each formation hold (how well the shape was held).
+- `touchdowns`: how far from home each vehicle touched down (the manager's events).
+- `closest_flown`: the closest two vehicles came in the air, from telemetry, beside the
+  closest pair of the plan.
 - `plot_record`: planned vs flown tracks (in the show plane and seen from above) and the
   tracking error over time, as PNG files.
 - `animate_record`: the formation over time (GIF with pillow, MP4 with ffmpeg).
@@ -26,6 +29,8 @@ from clipswarm_gcs.planning.types import Phase, Plan
 
 FOLLOW_GAP_S = 0.25  # setpoints further apart than this end a stretch of plan-following
 HOLD_END_S = 1.0
+TRACK_GAP_S = 0.5  # no position is made up across a telemetry gap longer than this (a lost link)
+AIRBORNE_M = 0.5  # height over its home above which a vehicle counts as in the air
 
 
 @dataclass
@@ -88,17 +93,87 @@ def tracking_errors(rec: MissionRecord) -> list[TrackingError]:
     return out
 
 
-def errors_table(errors: list[TrackingError], names: dict[int, str]) -> Any:
-    """A rich Table of per-vehicle tracking errors."""
+def touchdowns(rec: MissionRecord) -> dict[int, float]:
+    """sysid -> horizontal distance (m) from its home at which each vehicle touched down."""
+    return {e["sysid"]: e["detail"]["distance_m"] for e in rec.events_of("touchdown")}
+
+
+def errors_table(errors: list[TrackingError], names: dict[int, str], landed_at: dict[int, float] | None = None
+                 ) -> Any:
+    """A rich Table of per-vehicle tracking errors, and the touchdown distances from home if given."""
     from rich.table import Table
 
+    landed_at = landed_at or {}
     table = Table(title="tracking error (telemetry vs setpoint while following the plan)", header_style="bold")
-    for col in ("id", "name", "samples", "mean m", "max m", "hold end m"):
+    for col in ("id", "name", "samples", "mean m", "max m", "hold end m", "touchdown m"):
         table.add_column(col, justify="right")
     for e in errors:
         table.add_row(str(e.sysid), names.get(e.sysid, ""), str(e.samples), f"{e.mean_m:.3f}", f"{e.max_m:.3f}",
-                      "-" if math.isnan(e.hold_end_m) else f"{e.hold_end_m:.3f}")
+                      "-" if math.isnan(e.hold_end_m) else f"{e.hold_end_m:.3f}",
+                      f"{landed_at[e.sysid]:.2f}" if e.sysid in landed_at else "-")
     return table
+
+
+@dataclass
+class ClosestPair:
+    distance_m: float
+    t: float  # mission time (flown) or plan time (planned), s
+    sysids: tuple[int, int]
+
+
+def flown_positions(rec: MissionRecord, plan: Plan, hz: float = 10.0) -> tuple[np.ndarray, np.ndarray]:
+    """Every plan vehicle's telemetry in the show frame on one time grid: times (S,), positions (S, N, 3).
+
+    Linear between samples; NaN outside a vehicle's telemetry and across gaps over TRACK_GAP_S."""
+    tracks = [_flown_enu(rec, plan, sid) for sid in plan.sysids]
+    spans = [(t[0, 0], t[-1, 0]) for t in tracks if len(t) > 1]
+    if not spans:
+        return np.zeros(0), np.zeros((0, len(tracks), 3))
+    times = np.arange(min(a for a, _ in spans), max(b for _, b in spans), 1.0 / hz)
+    pos = np.full((len(times), len(tracks), 3), np.nan)
+    for i, track in enumerate(tracks):
+        if len(track) < 2:
+            continue
+        k = np.clip(np.searchsorted(track[:, 0], times), 1, len(track) - 1)
+        known = (times >= track[0, 0]) & (times <= track[-1, 0]) & (track[k, 0] - track[k - 1, 0] <= TRACK_GAP_S)
+        for axis in range(3):
+            pos[known, i, axis] = np.interp(times[known], track[:, 0], track[:, 1 + axis])
+    return times, pos
+
+
+def closest_flown(rec: MissionRecord, plan: Plan | None = None, hz: float = 10.0, chunk: int = 4_000_000
+                  ) -> ClosestPair | None:
+    """The closest two vehicles came while at least one of them was in the air (None: never two flew).
+
+    Every pair at every grid sample, in blocks of about `chunk` distances; `plan`: the record's."""
+    plan = plan or _require_plan(rec)
+    times, pos = flown_positions(rec, plan, hz)
+    n = pos.shape[1]
+    if n < 2 or len(times) == 0:
+        return None
+    air = pos[..., 2] - plan.homes[None, :, 2] > AIRBORNE_M  # NaN compares False
+    upper = np.triu(np.ones((n, n), bool), 1)
+    best = (np.inf, 0, 0, 0)
+    step = max(1, chunk // (n * n))
+    for lo in range(0, len(times), step):
+        p, a = pos[lo:lo + step], air[lo:lo + step]
+        d = np.linalg.norm(p[:, :, None] - p[:, None], axis=-1)
+        d = np.where(upper & (a[:, :, None] | a[:, None]) & np.isfinite(d), d, np.inf)
+        k, i, j = np.unravel_index(np.argmin(d), d.shape)
+        if d[k, i, j] < best[0]:
+            best = (float(d[k, i, j]), lo + k, i, j)
+    if not np.isfinite(best[0]):
+        return None
+    d, k, i, j = best
+    return ClosestPair(d, float(times[k]), (plan.sysids[i], plan.sysids[j]))
+
+
+def closest_planned(plan: Plan) -> ClosestPair | None:
+    """The plan's closest pair, as its safety check found it."""
+    s = plan.safety
+    if s is None or not np.isfinite(s.min_distance):
+        return None
+    return ClosestPair(s.min_distance, s.min_distance_t, tuple(plan.sysids[i] for i in s.min_distance_pair))
 
 
 # --- pictures ---------------------------------------------------------------------------------
@@ -297,7 +372,17 @@ def replay_report(path: Path, *, out: Path | None, plots: bool, animation: Path 
             console.print(f"  t={e['t']:7.2f}  {e['what']:<14} {who}: {detail}", highlight=False)
     errors = tracking_errors(rec)
     names = {v["sysid"]: v["name"] for v in (rec.plan or {}).get("vehicles", [])}
-    console.print(errors_table(errors, names))
+    console.print(errors_table(errors, names, touchdowns(rec)))
+    if rec.plan:
+        plan = Plan.from_dict(rec.plan)
+
+        def pair(c: ClosestPair | None, when: str) -> str:
+            return "-" if c is None else (f"{c.distance_m:.2f} m ({names.get(c.sysids[0])} & "
+                                          f"{names.get(c.sysids[1])} at {when} {c.t:.1f} s)")
+
+        console.print(f"closest pair: planned {pair(closest_planned(plan), 'plan t')}, flown "
+                      f"{pair(closest_flown(rec, plan), 't')}; min_separation {plan.limits['min_separation']:g} m",
+                      highlight=False)
     out_dir = out or rec.path.parent / "replay"
     if plots:
         files = plot_record(rec, out_dir)

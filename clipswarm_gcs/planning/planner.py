@@ -2,14 +2,19 @@
 
 A show flies the fleet from its start positions (the homes on the ground, or wherever the
 vehicles are when re-planning) through each formation and back home. Every move between two
-configurations (ground -> formation, formation -> formation, formation -> ground) has three
+configurations (ground -> formation, formation -> formation, formation -> home) has three
 synchronised phases:
 
 1. leave (`takeoff` from the ground): each vehicle moves along its start's normal to its cruise
    start. From the ground that is straight up, to the altitude of its target plus its layer.
 2. cruise (`transit`, `transition`, `return`): every vehicle on its straight line, one common
    jerk-limited profile (CAPT), all arriving together.
-3. arrive (`approach`, `land`): along the goal's normal into the goal.
+3. arrive (`approach`, `descend`): along the goal's normal into the goal.
+
+The way home ends in a `descend` straight down to a low hover `LAND_HOVER_M` over each home,
+still under offboard, and a last `land` phase from there to the ground, which PX4's land mode
+flies once the vehicle has settled on the hover (PX4 lands where it starts; started higher up
+from a vehicle still catching up with its setpoint, it touched down metres from home).
 
 The normal of the ground and of a horizontal shape is up; that of a vertical shape is its
 heading (vehicles queue behind it). Moving along a plane's normal keeps every pair exactly as
@@ -43,6 +48,8 @@ MAX_LAYERS = 8
 """Layers tried per vehicle before leaving a conflict to the safety check."""
 MARGIN = 0.01
 """Metres added to min_separation when looking for conflicts, so rounding cannot tip a pair under it."""
+LAND_HOVER_M = 1.2
+"""Height (m) over its home of the hover each vehicle descends to before PX4 lands it."""
 
 
 @dataclass(frozen=True)
@@ -239,9 +246,11 @@ def plan_show(fleet: FleetConfig, formations: list[Formation], options: PlanOpti
         layers.append(move.layers.tolist())
         current, normal = goals, shape.normal
 
-    move = layered_move(current, homes, limits, start_normal=normal, goal_normal=UP,
-                        goal_offset=np.where(active, current[:, 2] - homes[:, 2], 0.0), moving=active, **common)
-    timeline.add_move(("leave", "return", "land"), move, None)
+    hover = homes + np.where(active, LAND_HOVER_M, 0.0)[:, None] * UP
+    move = layered_move(current, hover, limits, start_normal=normal, goal_normal=UP,
+                        goal_offset=np.where(active, current[:, 2] - hover[:, 2], 0.0), moving=active, **common)
+    timeline.add_move(("leave", "return", "descend"), move, None)
+    timeline.add("land", line_moves(hover, homes, limits, dt))
     layers.append(move.layers.tolist())
 
     positions, vels, phases = timeline.sample()

@@ -36,8 +36,8 @@ class Phase:
     """A stretch of the plan in which every vehicle does the same kind of thing.
 
     name: takeoff, transit, approach (into a formation's layer), hold, leave (out to a layer),
-    transition (between formations), return, land. `formation`: index of the formation flown to
-    or held. `layers`: number of layers the move used (1: everyone on the straight line).
+    transition (between formations), return, descend (to a low hover over home), land (PX4's,
+    from that hover). `formation`: index of the formation flown to or held. `layers`: number of layers the move used (1: everyone on the straight line).
     """
 
     name: str

@@ -25,9 +25,10 @@ What PX4 does and the fake copies (mavlink_receiver.cpp, Commander.cpp):
   PARAM_VALUE; unknown names and wrong types get a STATUSTEXT and no PARAM_VALUE.
 Faults (faults.py) act here: a lost link drops everything both ways, packet
 loss drops single packets either way (seeded, so runs repeat), slow ACKs leave
-late; without GPS the position streams stop (PX4 sends LOCAL_POSITION_NED and
-GLOBAL_POSITION_INT only while its estimate is valid) and the GPS health bit
-drops; refused arming/offboard, GPS loss and low battery act in `Commander`.
+late, a setpoint offset shifts every offboard position setpoint; without GPS
+the position streams stop (PX4 sends LOCAL_POSITION_NED and GLOBAL_POSITION_INT
+only while its estimate is valid) and the GPS health bit drops; refused
+arming/offboard, GPS loss and low battery act in `Commander`.
 """
 
 from __future__ import annotations
@@ -401,7 +402,9 @@ class FakeAutopilot:
         vel = tuple(NAN if mask & bit else _finite(v) for bit, v in zip(IGNORE_VEL, (msg.vx, msg.vy, msg.vz)))
         acc = tuple(NAN if mask & bit else _finite(a) for bit, a in zip(IGNORE_ACC, (msg.afx, msg.afy, msg.afz)))
         if frame == M.MAV_FRAME_LOCAL_NED:
-            pos = tuple(NAN if mask & bit else _finite(v) for bit, v in zip(IGNORE_POS, (msg.x, msg.y, msg.z)))
+            offset = self.faults.setpoint_offset_m or (0.0, 0.0, 0.0)
+            pos = tuple(NAN if mask & bit else _finite(v) + o
+                        for bit, v, o in zip(IGNORE_POS, (msg.x, msg.y, msg.z), offset))
         elif frame == M.MAV_FRAME_BODY_NED:
             pos = (NAN, NAN, NAN)
             vel, acc = self._body_to_local(vel), self._body_to_local(acc)

@@ -1,0 +1,95 @@
+"""Landing over home: waiting for each vehicle to settle on its low hover, and where it touched down.
+
+PX4's land mode comes straight down from wherever it is switched on and does not steer back
+over home. Commanded as soon as the plan's clock reached the landing point, while vehicles were
+still catching up with their setpoints ~1 m away, PX4 SITL touched down 1.3-2.6 m from home.
+So the plan descends under offboard to a low hover over each home, and PX4 lands a vehicle
+only once it has been near that hover point and nearly still for a moment (or after a timeout,
+since a vehicle that cannot settle must still come down).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import Callable, Sequence
+
+from clipswarm_gcs.fleet.vehicle import Vehicle, VehicleState
+from clipswarm_gcs.mission.record import MissionWriter
+
+SETTLE_RADIUS_M = 0.3
+"""Horizontal distance from its hover setpoint within which a vehicle counts as over home."""
+SETTLE_SPEED_M_S = 0.2
+"""Speed below which a vehicle counts as still."""
+SETTLE_HOLD_S = 1.0
+"""How long a vehicle has to stay near and still."""
+SETTLE_TIMEOUT_S = 15.0
+"""Longest wait for the slowest vehicle; then they land anyway."""
+
+
+def hover_offset(state: VehicleState) -> tuple[float, float] | None:
+    """(horizontal distance from the setpoint, speed) of a vehicle, None without both."""
+    if state.ned is None or state.vel is None or state.setpoint is None:
+        return None
+    return (math.hypot(state.ned[0] - state.setpoint[0], state.ned[1] - state.setpoint[1]),
+            math.sqrt(sum(v * v for v in state.vel)))
+
+
+class Settling:
+    """Since when each vehicle has been near its setpoint and still; settled after `hold_s` of it."""
+
+    def __init__(self, radius_m: float = SETTLE_RADIUS_M, speed_m_s: float = SETTLE_SPEED_M_S,
+                 hold_s: float = SETTLE_HOLD_S) -> None:
+        self.radius_m, self.speed_m_s, self.hold_s = radius_m, speed_m_s, hold_s
+        self._since: dict[int, float] = {}
+
+    def update(self, sysid: int, offset: tuple[float, float] | None, now: float) -> bool:
+        """Feed one vehicle's (distance, speed) at `now`; True once it has settled."""
+        if offset is None or offset[0] > self.radius_m or offset[1] > self.speed_m_s:
+            self._since.pop(sysid, None)
+            return False
+        return now - self._since.setdefault(sysid, now) >= self.hold_s
+
+
+async def settle(vehicles: Sequence[Vehicle], clock: Callable[[], float], record: MissionWriter,
+                 check: Callable[[], None] = lambda: None, timeout_s: float = SETTLE_TIMEOUT_S) -> None:
+    """Wait until every vehicle has settled on its current setpoint, or the timeout; record each one.
+
+    `check` runs on every step (the flight's fault check: it may raise to stop the wait)."""
+    rule = Settling()
+    start = clock()
+    waiting = {v.sysid: v for v in vehicles}
+    while True:
+        check()
+        now = clock()
+        timed_out = now - start > timeout_s
+        for sid, v in list(waiting.items()):
+            offset = hover_offset(v.state)
+            if rule.update(sid, offset, now) or timed_out:
+                del waiting[sid]
+                record.event("settled", sysid=sid, settled=not timed_out, waited_s=round(now - start, 2),
+                             offset_m=None if offset is None else round(offset[0], 3))
+        if not waiting:
+            return
+        await asyncio.sleep(0.05)
+
+
+class Touchdowns:
+    """Records once per vehicle where it touched down: its horizontal distance from home.
+
+    A vehicle's home is the origin of its local NED frame, so the distance is that of its
+    position from the NED origin."""
+
+    def __init__(self, record: MissionWriter) -> None:
+        self._record = record
+        self._flew: set[int] = set()
+        self._down: set[int] = set()
+
+    def update(self, states: Sequence[VehicleState]) -> None:
+        for s in states:
+            if s.airborne:
+                self._flew.add(s.sysid)
+            elif s.on_ground and s.sysid in self._flew and s.sysid not in self._down and s.ned is not None:
+                self._down.add(s.sysid)
+                self._record.event("touchdown", sysid=s.sysid, distance_m=round(math.hypot(s.ned[0], s.ned[1]), 3),
+                                   ned=[round(x, 3) for x in s.ned])

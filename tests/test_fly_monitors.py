@@ -1,0 +1,58 @@
+"""What the watchdog and the landing read from telemetry, without flying: pairs too close, a settled hover."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from clipswarm_gcs.fleet.landing import Settling, hover_offset
+from clipswarm_gcs.fleet.separation import SeparationMonitor
+from clipswarm_gcs.fleet.vehicle import VehicleState
+
+ORIGINS = {1: np.array([0.0, 0.0, 0.0]), 2: np.array([4.0, 0.0, 0.0]), 3: np.array([8.0, 0.0, 0.0])}
+SYSIDS = [1, 2, 3]
+
+
+def ned_at(enu: dict[int, tuple[float, float, float]]) -> np.ndarray:
+    """Each vehicle's local NED for show-frame points (its NED origin is its home)."""
+    return np.array([[e[1] - ORIGINS[s][1], e[0] - ORIGINS[s][0], -(e[2] - ORIGINS[s][2])] for s, e in enu.items()])
+
+
+def test_a_pair_is_found_in_the_show_frame_once_lower_one_first():
+    monitor = SeparationMonitor(ORIGINS, min_separation=2.0)
+    air = np.ones(3, bool)
+    apart = ned_at({1: (0, 0, 5), 2: (4, 0, 5), 3: (8, 0, 5)})
+    assert monitor.check(SYSIDS, apart, air) == []
+    # vehicle 2 drifts west and up, to 1.5 m from vehicle 1 (its own NED says it moved 2.5 m, not 4)
+    close = ned_at({1: (0, 0, 5), 2: (1.2, 0, 5.9), 3: (8, 0, 5)})
+    (c,) = monitor.check(SYSIDS, close, air)
+    assert (c.lower, c.upper) == (1, 2) and abs(c.distance_m - 1.5) < 1e-9
+    assert monitor.check(SYSIDS, close, air) == []  # still close: not reported again
+    monitor.check(SYSIDS, apart, air)
+    assert [(c.lower, c.upper) for c in monitor.check(SYSIDS, close, air)] == [(1, 2)]  # a new approach
+
+
+def test_vehicles_both_on_the_ground_are_no_conflict():
+    monitor = SeparationMonitor(ORIGINS, min_separation=2.0)
+    near = ned_at({1: (0, 0, 0), 2: (1.0, 0, 0), 3: (8, 0, 0)})
+    assert monitor.check(SYSIDS, near, np.zeros(3, bool)) == []
+    (c,) = monitor.check(SYSIDS, near, np.array([False, True, False]))  # one of them takes off
+    assert {c.lower, c.upper} == {1, 2}
+
+
+def state(ned, vel, setpoint) -> VehicleState:
+    return VehicleState(sysid=1, name="drone-1", ned=ned, vel=vel, setpoint=setpoint)
+
+
+def test_settled_only_after_being_near_and_still_for_the_hold_time():
+    rule = Settling(radius_m=0.3, speed_m_s=0.2, hold_s=1.0)
+    hover = (0.0, 0.0, -1.2)
+    far = hover_offset(state((0.5, 0.0, -1.2), (0.0, 0.0, 0.0), hover))
+    near = hover_offset(state((0.1, 0.2, -1.0), (0.05, 0.0, 0.0), hover))
+    moving = hover_offset(state((0.1, 0.0, -1.2), (0.0, 0.3, 0.0), hover))
+    assert abs(near[0] - np.hypot(0.1, 0.2)) < 1e-12  # horizontal only
+    assert not rule.update(1, far, 0.0)
+    assert not rule.update(1, near, 0.5) and not rule.update(1, near, 1.4)
+    assert not rule.update(1, moving, 1.5)  # moving again: the clock starts over
+    assert not rule.update(1, near, 2.0) and not rule.update(1, near, 2.9)
+    assert rule.update(1, near, 3.0)
+    assert not rule.update(2, hover_offset(state(None, None, hover)), 10.0)  # no telemetry yet
