@@ -76,7 +76,8 @@ class Event:
 class Commander:
     """Arming, flight modes, failsafes and motion of one simulated PX4 multicopter."""
 
-    def __init__(self, params: ParamStore, faults: Faults, now: float, airframe: Airframe = Airframe()) -> None:
+    def __init__(self, params: ParamStore, faults: Faults, now: float, airframe: Airframe = Airframe(),
+                 drift_heading: float = 0.0) -> None:
         self.params = params
         self.faults = faults
         self.body = Multicopter(airframe=airframe)
@@ -102,6 +103,8 @@ class Commander:
         self._return_z = 0.0
         self._pending: tuple[float, FlightMode] | None = None  # failsafe mode and when it acts
         self._setpoints = DelayLine(airframe.latency)  # offboard setpoints, as they reach the controller
+        self._drift = (airframe.land_drift * math.cos(drift_heading), airframe.land_drift * math.sin(drift_heading))
+        self._descent_from = now  # when the current auto descent began (its drift counts from then)
         self._setpoint_t: tuple[float, float] | None = None  # arrival of the last two valid setpoints
         self._gps_was_ok = True
         self._limits_version = -1
@@ -248,6 +251,8 @@ class Commander:
         self._hold = tuple(self.body.pos)
         if mode is FlightMode.TAKEOFF:
             self._start_takeoff()
+        elif mode is FlightMode.LAND:
+            self._descent_from = self._last_update
         elif mode is FlightMode.RETURN:
             self._return_phase = ReturnPhase.CLIMB
             self._return_z = min(self.body.pos[2], self.home[2] - self.params["RTL_RETURN_ALT"])
@@ -379,10 +384,16 @@ class Commander:
         return Target.hold(self._hold)
 
     def _descend(self, over: tuple[float, float, float]) -> Target:
-        height = self.body.height
-        speed = self.params["MPC_LAND_SPEED"] if height < self.params["MPC_LAND_ALT2"] \
-            else self.params["MPC_Z_VEL_MAX_DN"]
-        return Target(position=(over[0], over[1], math.nan), velocity=(math.nan, math.nan, speed))
+        """PX4's landing: MPC_Z_V_AUTO_DN high up, slowing from MPC_LAND_ALT1 to MPC_LAND_SPEED at
+        MPC_LAND_ALT2, over a point that drifts slowly sideways (as PX4 SITL's landings did)."""
+        p, height = self.params, self.body.height
+        fast, slow = p["MPC_Z_V_AUTO_DN"], p["MPC_LAND_SPEED"]
+        alt1, alt2 = p["MPC_LAND_ALT1"], p["MPC_LAND_ALT2"]
+        u = min(max((height - alt2) / max(alt1 - alt2, 1e-6), 0.0), 1.0)
+        speed = slow + u * max(fast - slow, 0.0)
+        drifted = self._last_update - self._descent_from
+        return Target(position=(over[0] + self._drift[0] * drifted, over[1] + self._drift[1] * drifted, math.nan),
+                      velocity=(math.nan, math.nan, speed))
 
     def _advance_mode(self) -> None:
         pos = self.body.pos
@@ -395,6 +406,7 @@ class Commander:
             elif self._return_phase is ReturnPhase.CRUISE and \
                     math.hypot(pos[0] - self.home[0], pos[1] - self.home[1]) < 0.3:
                 self._return_phase = ReturnPhase.DESCEND
+                self._descent_from = self._last_update
 
     def _land_detector(self, now: float) -> None:
         body = self.body

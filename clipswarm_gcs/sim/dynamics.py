@@ -67,6 +67,7 @@ class Airframe:
     latency: float = 0.1  # s from a setpoint sent to the controller acting on it
     tau: float = 0.2  # s, first-order lag of attitude and thrust
     drag: float = 1.0  # 1/s, linear drag per unit mass: SIH_KDV / SIH_MASS (SIH's defaults give 1.0)
+    land_drift: float = 0.02  # m/s PX4's land mode wanders sideways (SITL: 0.1-0.9 m over 15-35 s)
 
 
 @dataclass(frozen=True)
