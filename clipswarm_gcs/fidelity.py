@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import gzip
 import json
+import random
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -64,9 +65,11 @@ class Comparison:
 
 
 def fly_stream(stream: Stream, airframe: Airframe = Airframe(), params: ControlParams = ControlParams(),
-               step_s: float = STEP_S) -> np.ndarray:
-    """The fake's positions (m, 3) at the telemetry times of `stream`, flying its setpoints."""
-    body = Multicopter(airframe=airframe)
+               step_s: float = STEP_S, rng: random.Random | None = None) -> np.ndarray:
+    """The fake's positions (m, 3) at the telemetry times of `stream`, flying its setpoints.
+
+    Without `rng` the mean model flies (no wander): what the comparison with PX4 needs."""
+    body = Multicopter(airframe=airframe, rng=rng)
     t_tm = stream.telemetry[:, 0]
     t0 = stream.setpoints[0, 0]
     k0 = min(int(np.searchsorted(t_tm, t0)), len(t_tm) - 1)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import random
 from pathlib import Path
 
 import numpy as np
@@ -25,10 +26,10 @@ from clipswarm_gcs.planning.planner import plan_show
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def worst_error(plan, drag: float) -> float:
+def worst_error(plan, drag: float, seed: int | None) -> float:
     worst = 0.0
-    for s in plan_streams(plan, drag):
-        flown = fly_stream(s)
+    for i, s in enumerate(plan_streams(plan, drag)):
+        flown = fly_stream(s, rng=None if seed is None else random.Random(f"{seed}:{i}"))
         ref = np.stack([np.interp(s.telemetry[:, 0], s.setpoints[:, 0], s.reference[:, k]) for k in range(3)], 1)
         worst = max(worst, float(np.linalg.norm(flown - ref, axis=1).max()))
     return worst
@@ -41,18 +42,23 @@ def main() -> None:
     parser.add_argument("--acc", type=float, nargs="+", default=[3.0, 2.0, 1.5])
     parser.add_argument("--jerk", type=float, nargs="+", default=[5.0, 3.0, 2.0])
     parser.add_argument("--drag", type=float, nargs="+", default=[0.0, 1.0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2],
+                        help="fly each plan with the fake's wander seeded so (worst over them); none: the mean model")
     args = parser.parse_args()
     fleet = load_fleet(args.fleet)
     formation = Formation.load(args.formation)
-    print("| max_acceleration | max_jerk | drag feed-forward | show (s) | vs first | worst tracking (m) |")
-    print("|---|---|---|---|---|---|")
+    print("| max_acceleration | max_jerk | drag feed-forward | show (s) | vs first | worst tracking, mean model (m) "
+          "| worst, with wander (m) |")
+    print("|---|---|---|---|---|---|---|")
     first = None
     for acc, jerk, drag in itertools.product(args.acc, args.jerk, args.drag):
         limits = fleet.limits.model_copy(update={"max_acceleration": acc, "max_jerk": jerk})
         plan = plan_show(fleet.model_copy(update={"limits": limits}), [formation])
         first = first or plan.duration
+        mean_model = worst_error(plan, drag, None)
+        wander = max((worst_error(plan, drag, seed) for seed in args.seeds), default=float("nan"))
         print(f"| {acc:g} | {jerk:g} | {drag:g} | {plan.duration:.1f} | {plan.duration / first:.2f} | "
-              f"{worst_error(plan, drag):.2f} |", flush=True)
+              f"{mean_model:.2f} | {wander:.2f} |", flush=True)
 
 
 if __name__ == "__main__":

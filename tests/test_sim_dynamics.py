@@ -1,7 +1,9 @@
 """The fake vehicle's flight model (PX4's position control), battery and map projection, stepped by hand."""
 
 import math
+import random
 
+import numpy as np
 import pytest
 
 from clipswarm_gcs.sim.dynamics import NAN, Airframe, Battery, ControlParams, DelayLine, Multicopter, Target
@@ -80,6 +82,24 @@ def test_tilt_is_limited_by_mpc_tiltmax_air():
     trace = fly(body, Target(velocity=(12.0, NAN, NAN)), 1.0, params)
     assert abs(body.pitch) <= math.radians(20.0) + 1e-6
     assert trace[-1][1][0] < 12.0  # still speeding up: the tilt limit caps the acceleration
+
+
+def test_with_an_rng_it_hovers_off_a_still_setpoint_as_px4_sitl_does():
+    """PX4 SITL, last 6 s of the shows' holds: 0.34-0.36 m mean off, 0.07 m RMS vertically."""
+    def offsets(rng):
+        body = Multicopter(rng=rng)
+        body.pos, body.thrust = [0.0, 0.0, -10.0], [0.0, 0.0, -9.80665]
+        still = Target((0.0, 0.0, -10.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        out = []
+        for k in range(round(300 / 0.02)):
+            body.step(0.02, still, ControlParams())
+            out.append((body.pos[0], body.pos[1], body.pos[2] + 10.0))
+        return np.array(out[1000:])
+
+    wander = offsets(random.Random(3))
+    assert 0.25 < np.linalg.norm(wander, axis=1).mean() < 0.45
+    assert 0.03 < np.sqrt(np.mean(wander[:, 2] ** 2)) < 0.12
+    assert np.abs(offsets(None)).max() < 1e-9  # without an rng: the mean model, exactly on it
 
 
 def test_setpoints_reach_the_controller_after_the_latency():

@@ -150,8 +150,7 @@ class FakeAutopilot:
         self.boot_point = boot_point
         self.params = ParamStore(params)
         self.faults = faults or Faults()
-        self.commander = Commander(self.params, self.faults, now,
-                                   drift_heading=random.Random(f"clipswarm-fake:{seed}:{sysid}:drift").uniform(0, math.tau))
+        self.commander = Commander(self.params, self.faults, now, rng=random.Random(f"clipswarm-fake:{seed}:{sysid}:body"))
         self.counters = Counters()
         self._boot = self._moved_at = now
         self._rng_in = random.Random(f"clipswarm-fake:{seed}:{sysid}:in")

@@ -28,6 +28,7 @@ it booted (as PX4's estimator origin).
 from __future__ import annotations
 
 import math
+import random
 from dataclasses import dataclass, replace
 from enum import Enum
 
@@ -77,10 +78,12 @@ class Commander:
     """Arming, flight modes, failsafes and motion of one simulated PX4 multicopter."""
 
     def __init__(self, params: ParamStore, faults: Faults, now: float, airframe: Airframe = Airframe(),
-                 drift_heading: float = 0.0) -> None:
+                 rng: random.Random | None = None) -> None:
+        """`rng` (seeded) makes the vehicle wander and its landings drift as PX4 SITL's do; None: it flies
+        the mean model and lands straight down."""
         self.params = params
         self.faults = faults
-        self.body = Multicopter(airframe=airframe)
+        self.body = Multicopter(airframe=airframe, rng=rng)
         self.battery = Battery(faults.battery_pct / 100.0, cells=params.int("BAT1_N_CELLS"))
         self.armed = False
         self.mode = FlightMode.HOLD
@@ -103,7 +106,9 @@ class Commander:
         self._return_z = 0.0
         self._pending: tuple[float, FlightMode] | None = None  # failsafe mode and when it acts
         self._setpoints = DelayLine(airframe.latency)  # offboard setpoints, as they reach the controller
-        self._drift = (airframe.land_drift * math.cos(drift_heading), airframe.land_drift * math.sin(drift_heading))
+        heading = rng.uniform(0.0, math.tau) if rng is not None else 0.0
+        drift = airframe.land_drift if rng is not None else 0.0
+        self._drift = (drift * math.cos(heading), drift * math.sin(heading))
         self._descent_from = now  # when the current auto descent began (its drift counts from then)
         self._setpoint_t: tuple[float, float] | None = None  # arrival of the last two valid setpoints
         self._gps_was_ok = True

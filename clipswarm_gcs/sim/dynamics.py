@@ -23,6 +23,7 @@ same states. The ground is the plane z = 0 of the vehicle's local NED frame (z d
 from __future__ import annotations
 
 import math
+import random
 from collections import deque
 from dataclasses import dataclass
 
@@ -68,6 +69,10 @@ class Airframe:
     tau: float = 0.2  # s, first-order lag of attitude and thrust
     drag: float = 1.0  # 1/s, linear drag per unit mass: SIH_KDV / SIH_MASS (SIH's defaults give 1.0)
     land_drift: float = 0.02  # m/s PX4's land mode wanders sideways (SITL: 0.1-0.9 m over 15-35 s)
+    wander_xy: float = 0.7  # m/s^2 RMS per horizontal axis, and
+    wander_z: float = 0.7  # m/s^2 vertically, of a slow random push (time constant `wander_tau`)
+    wander_tau: float = 5.0  # s: SIH's sensor noise through PX4's estimator, lumped. PX4 SITL hovers
+    # 0.34-0.36 m (mean) off a still setpoint, RMS 0.2-0.35 m per horizontal axis and 0.07 m vertically
 
 
 @dataclass(frozen=True)
@@ -122,8 +127,11 @@ def _finite(x: float) -> float:
 class Multicopter:
     """Position, velocity, attitude and controller state of one vehicle, stepped by `step`."""
 
-    def __init__(self, yaw: float = 0.0, airframe: Airframe = Airframe()) -> None:
+    def __init__(self, yaw: float = 0.0, airframe: Airframe = Airframe(), rng: random.Random | None = None) -> None:
+        """`rng` drives the airframe's wander; without one the vehicle flies the mean (deterministic) model."""
         self.airframe = airframe
+        self._rng = rng
+        self._wander = [0.0, 0.0, 0.0]  # m/s^2, the random push now
         self.pos = [0.0, 0.0, 0.0]
         self.vel = [0.0, 0.0, 0.0]
         self.acc = [0.0, 0.0, 0.0]  # what the vehicle accelerates at now (NED, gravity included)
@@ -165,7 +173,9 @@ class Multicopter:
             drag = self.airframe.drag
             for i in range(3):
                 thrust[i] += (command[i] - thrust[i]) * k
-            acc = [thrust[0] - drag * vel[0], thrust[1] - drag * vel[1], thrust[2] + GRAVITY - drag * vel[2]]
+            w = self._push(dt)
+            acc = [thrust[0] - drag * vel[0] + w[0], thrust[1] - drag * vel[1] + w[1],
+                   thrust[2] + GRAVITY - drag * vel[2] + w[2]]
         for i in range(3):
             vel[i] += acc[i] * dt
             pos[i] += vel[i] * dt
@@ -178,6 +188,18 @@ class Multicopter:
                 acc = [0.0, 0.0, 0.0]
         self.acc = acc
         self._attitude(dt, target, params)
+
+    def _push(self, dt: float) -> list[float]:
+        """The wander: a first-order (Ornstein-Uhlenbeck) random acceleration, zero without an rng."""
+        af, w = self.airframe, self._wander
+        if self._rng is None or af.wander_tau <= 0.0:
+            return w
+        a = math.exp(-dt / af.wander_tau)
+        b = math.sqrt(1.0 - a * a)
+        gauss = self._rng.gauss
+        for i, sigma in enumerate((af.wander_xy, af.wander_xy, af.wander_z)):
+            w[i] = a * w[i] + b * sigma * gauss(0.0, 1.0)
+        return w
 
     def _control(self, dt: float, t: Target, p: ControlParams) -> list[float]:
         """PX4's PositionControl: the specific thrust (NED, m/s^2) it commands now."""
