@@ -12,9 +12,10 @@ synchronised phases:
 3. arrive (`approach`, `descend`): along the goal's normal into the goal.
 
 The way home ends in a `descend` straight down to a low hover `LAND_HOVER_M` over each home,
-still under offboard, and a last `land` phase from there to the ground, which PX4's land mode
-flies once the vehicle has settled on the hover (PX4 lands where it starts; started higher up
-from a vehicle still catching up with its setpoint, it touched down metres from home).
+still under offboard and no faster than `LAND_DESCENT_M_S`, and a last `land` phase from there
+to the ground, which PX4's land mode flies once the vehicle has settled on the hover (PX4 lands
+where it starts; started higher up from a vehicle still catching up with its setpoint, it
+touched down metres from home).
 
 The normal of the ground and of a horizontal shape is up; that of a vertical shape is its
 heading (vehicles queue behind it). Moving along a plane's normal keeps every pair exactly as
@@ -50,6 +51,10 @@ MARGIN = 0.01
 """Metres added to min_separation when looking for conflicts, so rounding cannot tip a pair under it."""
 LAND_HOVER_M = 1.2
 """Height (m) over its home of the hover each vehicle descends to before PX4 lands it."""
+LAND_DESCENT_M_S = 1.0
+"""Fastest descent (m/s) to that hover and on to the ground: PX4 flies no descent faster than its
+MPC_Z_VEL_MAX_DN (1.5 m/s by default), whatever `limits.max_speed_down` allows, and a long descent
+at that limit falls ever further behind its setpoints (this leaves a margin)."""
 
 
 @dataclass(frozen=True)
@@ -133,11 +138,12 @@ class Move:
 def layered_move(starts: np.ndarray, goals: np.ndarray, limits: Limits, *, dt: float, layer_spacing: float,
                  start_normal: np.ndarray, goal_normal: np.ndarray, start_offset: np.ndarray | None = None,
                  goal_offset: np.ndarray | None = None, moving: np.ndarray | None = None, repair: bool = True,
-                 velocities: np.ndarray | None = None) -> Move:
+                 velocities: np.ndarray | None = None, arrive_limits: Limits | None = None) -> Move:
     """Move vehicles from `starts` to `goals` (n, 3), both in the show frame, in three phases.
 
     Cruise endpoints: starts + (start_offset + layer * layer_spacing) * start_normal, and the same
-    at the goal side. Vehicles not `moving` stay put (and count as obstacles).
+    at the goal side. Vehicles not `moving` stay put (and count as obstacles). `arrive_limits`
+    (default `limits`) time the arrival.
     """
     n = len(starts)
     moving = np.ones(n, bool) if moving is None else moving
@@ -155,7 +161,7 @@ def layered_move(starts: np.ndarray, goals: np.ndarray, limits: Limits, *, dt: f
     end = np.where(m, goals, starts)
     return Move(leave=line_moves(starts, c_s, limits, dt, velocities),
                 cruise=capt_move(c_s, c_g, limits, dt),
-                arrive=line_moves(c_g, end, limits, dt), layers=layer)
+                arrive=line_moves(c_g, end, arrive_limits or limits, dt), layers=layer)
 
 
 class Timeline:
@@ -247,10 +253,12 @@ def plan_show(fleet: FleetConfig, formations: list[Formation], options: PlanOpti
         current, normal = goals, shape.normal
 
     hover = homes + np.where(active, LAND_HOVER_M, 0.0)[:, None] * UP
+    landing = limits.model_copy(update={"max_speed_down": min(limits.max_speed_down, LAND_DESCENT_M_S)})
     move = layered_move(current, hover, limits, start_normal=normal, goal_normal=UP,
-                        goal_offset=np.where(active, current[:, 2] - hover[:, 2], 0.0), moving=active, **common)
+                        goal_offset=np.where(active, current[:, 2] - hover[:, 2], 0.0), moving=active,
+                        arrive_limits=landing, **common)
     timeline.add_move(("leave", "return", "descend"), move, None)
-    timeline.add("land", line_moves(hover, homes, limits, dt))
+    timeline.add("land", line_moves(hover, homes, landing, dt))
     layers.append(move.layers.tolist())
 
     positions, vels, phases = timeline.sample()
