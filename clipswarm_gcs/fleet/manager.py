@@ -31,7 +31,7 @@ from mavsdk import LogLevel, log_subscribe
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkConnectionError
 
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.fleet.config import FleetConfig
+from clipswarm_gcs.fleet_file import FleetConfig
 from clipswarm_gcs.fleet.landing import Touchdowns, settle
 from clipswarm_gcs.fleet.policy import Action, Fault, FaultEvent, Policy, Response, respond
 from clipswarm_gcs.fleet.separation import SeparationMonitor
@@ -374,7 +374,8 @@ class FleetManager:
         if missing:
             raise UserError(f"the plan flies vehicles {missing} that are not connected; re-plan for this fleet")
         self._flying = [self.vehicles[s] for s in path.sysids]  # the others stay on the ground, unarmed
-        self._stream = SetpointStream(self._flying, path, self.record, self.clock, self.options.rate_hz)
+        self._stream = SetpointStream(self._flying, path, self.record, self.clock, self.options.rate_hz,
+                                      drag=self.config.airframe.drag)
         self._path = path
         self._separation = SeparationMonitor(path.origins, self.config.limits.min_separation)
         self._tasks = [asyncio.create_task(self._watchdog(), name="watchdog")]

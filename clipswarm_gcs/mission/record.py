@@ -12,16 +12,19 @@ Line kinds (`k`):
     header  format, version, created (unix s), t0_unix, meta
     fleet   path, text (the fleet file as written), config (validated, as a dict)
     plan    plan (the planner's JSON dict)
-    sp      rows [t, sysid, plan_t, n, e, d, vn, ve, vd]: setpoints sent (local NED, m, m/s;
-            plan_t null while a vehicle holds a fixed point)
+    sp      rows [t, sysid, plan_t, n, e, d, vn, ve, vd, an, ae, ad]: setpoints sent (local NED,
+            m, m/s, m/s^2; plan_t null while a vehicle holds a fixed point; records made before
+            acceleration feed-forward have no an, ae, ad)
     tm      f (field), rows [t, sysid, *values]: telemetry samples received
     event   t, what, sysid (or null), detail
     end     t, outcome, summary
-Times `t` are seconds since the record was opened (monotonic clock).
+Times `t` are seconds since the record was opened (monotonic clock). Floats keep the decimals
+`DECIMALS` gives each value: 1e-7 degrees, millimetres, 0.1 ms.
 """
 
 from __future__ import annotations
 
+import gzip
 import json
 import math
 import os
@@ -53,11 +56,27 @@ TELEMETRY_FIELDS: dict[str, tuple[str, ...]] = {
 }
 """Telemetry fields and the names of their values, in row order after (t, sysid)."""
 
+SETPOINT_COLUMNS = ("t", "plan_t", "n", "e", "d", "vn", "ve", "vd", "an", "ae", "ad")
+"""The float columns of a setpoint row, in row order (sysid comes second, after t)."""
+
+DECIMALS: dict[str, int] = {
+    "t": 4, "plan_t": 4,  # s: 0.1 ms
+    "n": 3, "e": 3, "d": 3, "vn": 3, "ve": 3, "vd": 3, "abs_alt_m": 3, "rel_alt_m": 3,  # m, m/s: 1 mm
+    "an": 3, "ae": 3, "ad": 3,  # m/s^2
+    "lat_deg": 7, "lon_deg": 7,  # degrees: 1e-7, PX4's own resolution (about 1 cm)
+    "percent": 1, "voltage_v": 3,
+}
+"""Decimals each recorded float keeps, by value name (setpoint columns, TELEMETRY_FIELDS values):
+fine enough for what PX4 resolves, short enough to keep lines small. Values not named here
+(modes, flags) are stored as they come."""
 
 
-def _round(values: tuple[Any, ...]) -> list[Any]:
-    """Millimetre / 0.1 ms precision is plenty and keeps lines short."""
-    return [round(v, 4) if isinstance(v, float) else v for v in values]
+def _round_sample(name: str, row: tuple[Any, ...]) -> list[Any]:
+    """A telemetry row [t, sysid, *values] rounded as DECIMALS says."""
+    t, sysid, *values = row
+    return [round(t, DECIMALS["t"]), sysid,
+            *(round(v, DECIMALS[n]) if isinstance(v, float) and n in DECIMALS else v
+              for v, n in zip(values, TELEMETRY_FIELDS[name]))]
 
 
 class MissionWriter:
@@ -104,16 +123,17 @@ class MissionWriter:
 
     def event(self, what: str, sysid: int | None = None, **detail: Any) -> None:
         """A state change or a decision: written and flushed at once (events are rare)."""
-        self._write_now({"k": "event", "t": round(self.now(), 4), "what": what, "sysid": sysid,
+        self._write_now({"k": "event", "t": round(self.now(), DECIMALS["t"]), "what": what, "sysid": sysid,
                          "detail": detail})
 
     def setpoints(self, t: Sequence[float], sysids: Sequence[int], plan_t: Sequence[float],
-                  ned: Sequence[Sequence[float]], vel: Sequence[Sequence[float]]) -> None:
-        """One tick of the setpoint stream: k vehicles' send times, plan time, NED position and velocity.
+                  ned: Sequence[Sequence[float]], vel: Sequence[Sequence[float]],
+                  acc: Sequence[Sequence[float]]) -> None:
+        """One tick of the setpoint stream: k vehicles' send times, plan time, NED position, velocity, acceleration.
 
         Stored as given and turned into rows at flush time, off the stream's critical path."""
         with self._lock:
-            self._setpoints.append((t, sysids, plan_t, ned, vel))
+            self._setpoints.append((t, sysids, plan_t, ned, vel, acc))
             self._counts["sp"] += len(sysids)
 
     def sample(self, name: str, sysid: int, *values: Any, t: float | None = None) -> None:
@@ -147,7 +167,7 @@ class MissionWriter:
             lines.append(json.dumps({"k": "sp", "rows": _setpoint_rows(ticks)}, separators=(",", ":")))
         for name, rows in samples.items():
             if rows:
-                lines.append(json.dumps({"k": "tm", "f": name, "rows": [_round(r) for r in rows]},
+                lines.append(json.dumps({"k": "tm", "f": name, "rows": [_round_sample(name, r) for r in rows]},
                                         separators=(",", ":")))
         with self._lock:
             if self._closed:
@@ -164,7 +184,8 @@ class MissionWriter:
         self._stop.set()
         self._flusher.join()
         self.flush()
-        self._write_now({"k": "end", "t": round(self.now(), 4), "outcome": outcome, "summary": summary})
+        self._write_now({"k": "end", "t": round(self.now(), DECIMALS["t"]), "outcome": outcome,
+                         "summary": summary})
         with self._lock:
             self._closed = True
             self._file.close()
@@ -190,13 +211,16 @@ class MissionWriter:
 
 
 def _setpoint_rows(ticks: list[tuple[Any, ...]]) -> list[list[Any]]:
-    """[t, sysid, plan_t, n, e, d, vn, ve, vd] rows of buffered ticks (NaN plan time -> null)."""
+    """[t, sysid, plan_t, n, e, d, vn, ve, vd, an, ae, ad] rows of buffered ticks (NaN plan time -> null)."""
     t = np.concatenate([np.asarray(k[0], float) for k in ticks])
     sysid = np.concatenate([np.asarray(k[1], int) for k in ticks])
     plan_t = np.concatenate([np.asarray(k[2], float) for k in ticks])
     ned = np.concatenate([np.asarray(k[3], float).reshape(-1, 3) for k in ticks])
     vel = np.concatenate([np.asarray(k[4], float).reshape(-1, 3) for k in ticks])
-    values = np.round(np.column_stack([t, plan_t, ned, vel]), 4).tolist()
+    acc = np.concatenate([np.asarray(k[5], float).reshape(-1, 3) for k in ticks])
+    columns = np.column_stack([t, plan_t, ned, vel, acc])
+    values = np.column_stack([np.round(c, DECIMALS[name])
+                              for c, name in zip(columns.T, SETPOINT_COLUMNS)]).tolist()
     return [[row[0], sid, None if math.isnan(row[1]) else row[1], *row[2:]]
             for row, sid in zip(values, sysid.tolist())]
 
@@ -219,7 +243,7 @@ class MissionRecord:
     header: dict[str, Any]
     fleet: dict[str, Any] | None
     plan: dict[str, Any] | None
-    setpoints: dict[int, np.ndarray]  # sysid -> (k, 8): t, plan_t, n, e, d, vn, ve, vd
+    setpoints: dict[int, np.ndarray]  # sysid -> (k, 11): t, plan_t, n, e, d, vn, ve, vd, an, ae, ad (NaN: not sent)
     telemetry: dict[str, dict[int, list[list[Any]]]]  # field -> sysid -> rows [t, *values]
     events: list[dict[str, Any]]
     end: dict[str, Any] | None
@@ -252,7 +276,7 @@ class MissionRecord:
     def load(cls, path: str | Path) -> "MissionRecord":
         """Read a record (its file, or the folder holding `record.jsonl`); a cut-off last line is dropped."""
         path = resolve_record(path)
-        raw = path.read_bytes()
+        raw = gzip.decompress(path.read_bytes()) if path.suffix == ".gz" else path.read_bytes()
         text_lines = raw.split(b"\n")
         truncated = False
         if text_lines and text_lines[-1] == b"":
@@ -286,7 +310,7 @@ class MissionRecord:
             kind = obj.get("k")
             if kind == "sp":
                 for row in obj["rows"]:
-                    sp_rows[int(row[1])].append([row[0], *row[2:]])
+                    sp_rows[int(row[1])].append([row[0], *row[2:], *[math.nan] * (len(SETPOINT_COLUMNS) + 1 - len(row))])
             elif kind == "tm":
                 for row in obj["rows"]:
                     telemetry[obj["f"]][int(row[1])].append([row[0], *row[2:]])
@@ -305,10 +329,11 @@ class MissionRecord:
 
 
 def resolve_record(path: str | Path) -> Path:
-    """A record is named by its file or by its mission folder."""
+    """A record is named by its file or by its mission folder (which may hold it gzipped, as archives do)."""
     path = Path(path)
     if path.is_dir():
-        path = path / RECORD_NAME
+        plain = path / RECORD_NAME
+        path = plain if plain.is_file() or not (path / f"{RECORD_NAME}.gz").is_file() else path / f"{RECORD_NAME}.gz"
     if not path.is_file():
         raise UserError(f"no mission record at {path}; give a folder under missions/ or its {RECORD_NAME}")
     return path
