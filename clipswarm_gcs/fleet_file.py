@@ -41,9 +41,12 @@ FORMAT_VERSION = 1
 MAX_SYSID = 255
 URL_SCHEMES = ("udpin://", "udpout://", "tcpin://", "tcpout://", "serial://")
 DEMO_FLEET_SIZE = 8
-DEFAULT_GRID_SPACING = 5.0
-"""Ground-grid spacing (m) of generated fleets: above 3 m * sqrt(2), so that the collision-free
-straight-line transfer (CAPT) holds from the grid with Skybrush's 3 m minimum distance."""
+TRACKING_ALLOWANCE_M = 1.0
+"""Default of `limits.tracking_allowance`: how far (m) a vehicle may be off its setpoint."""
+DEFAULT_GRID_SPACING = 7.5
+"""Ground-grid spacing (m) of generated fleets: above (3 m + 2 * 1 m) * sqrt(2), so that the
+collision-free straight-line transfer (CAPT) holds from the grid for the default checked
+separation (Skybrush's 3 m minimum distance plus the default tracking allowance on each side)."""
 
 
 class _Model(BaseModel):
@@ -146,7 +149,7 @@ class ShowGeometry(_Model):
       `vertical` (the canvas stands upright, seen un-mirrored by someone looking along `heading`).
     - `heading`: compass degrees, clockwise from north.
     - `size`: the span of the shape's larger side (m); the formation is scaled to it, and refused
-      if its closest points would then be nearer than `limits.min_separation`.
+      if its closest points would then be nearer than the checked separation (see `Limits`).
     - `layer_spacing`: distance between the altitude (or depth) layers used to keep crossing
       vehicles apart; at least `limits.min_separation`.
     - `hold`: seconds in each formation; `sample_hz`: rate of the stored trajectories;
@@ -176,9 +179,14 @@ class Limits(_Model):
     Defaults are Skybrush Studio's safety-check defaults (min distance 3 m, altitude 150 m,
     XY 10 m/s, Z 2 m/s, 4 m/s^2, no sideways motion below 2.5 m). Altitudes are show-frame z
     (metres above the show origin). `geofence`: optional polygon of (east, north) vertices.
+
+    `min_separation` is what the vehicles must keep; `tracking_allowance` is how far each may be
+    off its setpoint, so the plan is checked to keep its setpoints `checked_separation` =
+    min_separation + 2 * tracking_allowance apart (homes too: vehicles take off and land there).
     """
 
     min_separation: PositiveFloat = 3.0
+    tracking_allowance: NonNegativeFloat = TRACKING_ALLOWANCE_M
     max_speed_xy: PositiveFloat = 10.0
     max_speed_up: PositiveFloat = 2.0
     max_speed_down: PositiveFloat = 2.0
@@ -200,6 +208,16 @@ class Limits(_Model):
             if abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) / 2 < 1.0:
                 raise ValueError("geofence polygon has (almost) no area")
         return self
+
+    @property
+    def checked_separation(self) -> float:
+        """The distance the plan keeps between setpoints: each vehicle may be off its own."""
+        return self.min_separation + 2 * self.tracking_allowance
+
+    def describe_separation(self) -> str:
+        """The checked separation and what it is made of, for messages."""
+        return (f"{self.checked_separation:g} m (limits.min_separation {self.min_separation:g} m + 2 x "
+                f"limits.tracking_allowance {self.tracking_allowance:g} m)")
 
 
 class Airframe(_Model):
@@ -248,7 +266,7 @@ class FleetConfig(_Model):
         if self.show.origin is None and any(v.home.geodetic for v in self.vehicles):
             raise ValueError("geodetic homes (lat/lon) need show.origin {lat, lon, alt}")
         homes = self.homes()
-        _check_home_spacing(self.vehicles, homes, self.limits.min_separation)
+        _check_home_spacing(self.vehicles, homes, self.limits)
         if self.limits.geofence is not None:
             outside = ~points_in_polygon(homes[:, :2], np.asarray(self.limits.geofence, float))
             if outside.any():
@@ -299,7 +317,7 @@ class FleetConfig(_Model):
     @classmethod
     def demo(cls) -> "FleetConfig":
         """The built-in fleet for demos and `plan` without --fleet: what sitl/fleet-fake.yaml holds
-        (8 fake vehicles on a 5 m grid, the show frame anchored at PX4 SITL's default home)."""
+        (8 fake vehicles on a 7.5 m grid, the show frame anchored at PX4 SITL's default home)."""
         origin = {"lat": px4.SITL_HOME_LAT_DEG, "lon": px4.SITL_HOME_LON_DEG, "alt": px4.SITL_HOME_ALT_M}
         return cls.grid(DEMO_FLEET_SIZE, show={"origin": origin}, limits=dict(TRACKED_LIMITS))
 
@@ -325,18 +343,18 @@ def _describe(error: dict[str, Any]) -> str:
     return f"{where}: {msg}"
 
 
-def _check_home_spacing(vehicles: list[Vehicle], homes: np.ndarray, min_sep: float) -> None:
-    """Homes must be min_separation apart: vehicles take off and land vertically over them."""
+def _check_home_spacing(vehicles: list[Vehicle], homes: np.ndarray, limits: Limits) -> None:
+    """Homes must be the checked separation apart: vehicles take off and land vertically over them."""
     if len(homes) < 2:
         return
     from scipy.spatial import cKDTree
 
     dist, idx = cKDTree(homes).query(homes, k=2)
     i = int(np.argmin(dist[:, 1]))
-    if dist[i, 1] < min_sep:
+    if dist[i, 1] < limits.checked_separation:
         j = int(idx[i, 1])
         raise ValueError(f"homes of {vehicles[i].name} and {vehicles[j].name} are {dist[i, 1]:.2f} m apart, "
-                         f"closer than limits.min_separation {min_sep} m; spread them out")
+                         f"closer than {limits.describe_separation()}; spread them out")
 
 
 def grid_positions(count: int, spacing: float = DEFAULT_GRID_SPACING) -> np.ndarray:

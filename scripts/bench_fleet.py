@@ -82,8 +82,8 @@ def fleet_files(n: int, hold: float, folder: Path) -> tuple[Path, Path]:
             "sitl": {"kind": "fake", "count": n, "port_base": free_port_base(10), "spacing": 5.0, "params": FAST_PX4},
             "show": {"origin": ORIGIN, "plane": "vertical", "center": [0, 5.0 * cols / 2 + 10], "altitude": size / 2 + 5,
                      "size": size, "hold": hold, "layer_spacing": 4},
-            "limits": {"min_separation": 3, "max_speed_xy": 5, "max_speed_up": 3, "max_speed_down": 3,
-                       "max_acceleration": 3, "max_altitude": 120}}
+            "limits": {"min_separation": 3, "tracking_allowance": 0.0, "max_speed_xy": 5, "max_speed_up": 3,
+                       "max_speed_down": 3, "max_acceleration": 3, "max_altitude": 120}}  # a 3.5 m grid: no allowance
     config = FleetConfig.from_dict(data)
     with_sitl = folder / "fleet-fake.yaml"
     with_sitl.write_text(yaml.safe_dump(data, sort_keys=False))

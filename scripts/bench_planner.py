@@ -29,7 +29,10 @@ def case(n: int, plane: str) -> tuple[FleetConfig, Formation]:
     canvas = (cells + 0.5 + rng.uniform(-0.1, 0.1, (n, 2))) * (100 / side)
     size = 4.0 * side
     show = {"plane": plane, "size": size, "altitude": size / 2 + 10 if plane == "vertical" else 30.0}
-    return FleetConfig.grid(n, show=show), Formation(positions=canvas, prompt="a grid", score=0.0)
+    # The README's setup: homes 5 m apart, the 3 m minimum alone checked (no tracking allowance).
+    fleet = FleetConfig.from_dict({"sitl": {"kind": "fake", "count": n, "spacing": 5.0}, "show": show,
+                                   "limits": {"tracking_allowance": 0.0}})
+    return fleet, Formation(positions=canvas, prompt="a grid", score=0.0)
 
 
 def main() -> None:

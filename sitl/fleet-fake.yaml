@@ -7,17 +7,17 @@ version: 1
 
 # Simulated fleet: PX4 SITL layout, instance i -> sysid i+1, API link on UDP 14540+i.
 # `faults` maps a sysid (or name) to fault settings of the fake autopilot.
-sitl: {kind: fake, count: 8, port_base: 14540, single_port: false, seed: 0, spacing: 5.0, faults: {}}
+sitl: {kind: fake, count: 8, port_base: 14540, single_port: false, seed: 0, spacing: 7.5, faults: {}}
 
 vehicles:   # leave out to have sitl.count vehicles generated on a sitl.spacing grid
-  - {name: drone-1, url: "udpin://127.0.0.1:14540", sysid: 1, home: {east: -5, north: -5}}
-  - {name: drone-2, url: "udpin://127.0.0.1:14541", sysid: 2, home: {east: 0, north: -5}}
-  - {name: drone-3, url: "udpin://127.0.0.1:14542", sysid: 3, home: {east: 5, north: -5}}
-  - {name: drone-4, url: "udpin://127.0.0.1:14543", sysid: 4, home: {east: -5, north: 0}}
+  - {name: drone-1, url: "udpin://127.0.0.1:14540", sysid: 1, home: {east: -7.5, north: -7.5}}
+  - {name: drone-2, url: "udpin://127.0.0.1:14541", sysid: 2, home: {east: 0, north: -7.5}}
+  - {name: drone-3, url: "udpin://127.0.0.1:14542", sysid: 3, home: {east: 7.5, north: -7.5}}
+  - {name: drone-4, url: "udpin://127.0.0.1:14543", sysid: 4, home: {east: -7.5, north: 0}}
   - {name: drone-5, url: "udpin://127.0.0.1:14544", sysid: 5, home: {east: 0, north: 0}}
-  - {name: drone-6, url: "udpin://127.0.0.1:14545", sysid: 6, home: {east: 5, north: 0}}
-  - {name: drone-7, url: "udpin://127.0.0.1:14546", sysid: 7, home: {east: -5, north: 5}}
-  - {name: drone-8, url: "udpin://127.0.0.1:14547", sysid: 8, home: {east: 0, north: 5}}
+  - {name: drone-6, url: "udpin://127.0.0.1:14545", sysid: 6, home: {east: 7.5, north: 0}}
+  - {name: drone-7, url: "udpin://127.0.0.1:14546", sysid: 7, home: {east: -7.5, north: 7.5}}
+  - {name: drone-8, url: "udpin://127.0.0.1:14547", sysid: 8, home: {east: 0, north: 7.5}}
 
 show:
   origin: {lat: 47.397742, lon: 8.545594, alt: 488.0}   # PX4 SITL's default home
@@ -32,7 +32,8 @@ show:
   csv_fps: 4.0          # Skybrush CSV export rate
 
 limits:                 # Skybrush Studio's safety-check defaults, but acceleration and jerk (see below)
-  min_separation: 3.0   # m, centre to centre
+  min_separation: 3.0   # m, centre to centre, that the vehicles must keep
+  tracking_allowance: 1.0 # m each may be off its setpoint: setpoints kept 3 + 2 x 1 = 5 m apart
   max_speed_xy: 10.0    # m/s
   max_speed_up: 2.0     # m/s
   max_speed_down: 2.0   # m/s

@@ -26,12 +26,15 @@ MIN_SEPARATION = 2.0
 
 
 def write_fleet(path: Path, count: int = 5, *, faults: dict[Any, dict[str, Any]] | None = None,
-                sitl: bool = True, hold: float = 2.0, size: float = 8.0, extra: dict[str, Any] | None = None) -> Path:
-    """A small fleet on free ports: homes 4 m apart, a vertical show `size` m tall in front of them."""
+                sitl: bool = True, hold: float = 2.0, size: float = 9.0, extra: dict[str, Any] | None = None) -> Path:
+    """A small fleet on free ports: homes 5 m apart, a vertical show `size` m tall in front of them.
+
+    Setpoints are kept 4 m apart (MIN_SEPARATION and the default tracking allowance, 1 m, on each
+    side): the homes leave room for where the vehicles really boot, a few cm off."""
     ports = free_udp_ports(count)
     cols = 3
     vehicles = [{"name": f"drone-{i + 1}", "url": f"udpin://127.0.0.1:{port}", "sysid": i + 1,
-                 "home": {"east": 4.0 * (i % cols) - 4.0, "north": 4.0 * (i // cols) - 2.0}}
+                 "home": {"east": 5.0 * (i % cols) - 5.0, "north": 5.0 * (i // cols) - 2.5}}
                 for i, port in enumerate(ports)]
     data: dict[str, Any] = {
         "version": 1,

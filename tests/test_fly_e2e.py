@@ -13,7 +13,7 @@ from clipswarm_gcs.mission.replay import closest_flown, touchdowns, tracking_err
 from clipswarm_gcs.planning.types import Plan
 
 SEARCH = ["--iterations", "2", "--population", "60"]
-SHOW_SIZE = 10.0  # metres; the search keeps its points far enough apart (min_separation 2 m) for this size
+SHOW_SIZE = 10.0  # metres; the search keeps its points far enough apart (2 m + 2 x 1 m tracking) for this size
 
 
 @pytest.fixture(scope="module")

@@ -176,13 +176,13 @@ def test_vehicle_off_its_trajectory_lands_the_others_hold_then_land(tmp_path, fo
 
 
 def test_two_vehicles_too_close_both_hold_then_everyone_lands(tmp_path):
-    """Three vehicles in a row 4 m apart; drone-1 flies every offboard setpoint 2.6 m east, towards
-    drone-2 (it stays within --max-deviation, 3 m, so only the pair monitor can catch it)."""
+    """Three vehicles in a row 5 m apart; drone-1 flies every offboard setpoint 3.5 m east, towards
+    drone-2 (within --max-deviation, 5 m here, so only the pair monitor can catch it)."""
     row = Formation(positions=np.array([(10, 50), (50, 50), (90, 50)], float), prompt="a row", score=1.0)
-    fleet = write_fleet(tmp_path / "fleet.yaml", 3, faults={1: {"setpoint_offset_m": [0.0, 2.6, 0.0]}})
+    fleet = write_fleet(tmp_path / "fleet.yaml", 3, faults={1: {"setpoint_offset_m": [0.0, 3.5, 0.0]}})
     missions = tmp_path / "missions"
     result = run_cli("fly", "a row", "--fleet", str(fleet), "--formation", str(row.save(tmp_path / "row.json")),
-                     "--missions", str(missions), "--no-live")
+                     "--missions", str(missions), "--no-live", "--max-deviation", "5")
     assert result.returncode == 3, result.stderr[-3000:]
     rec = only_record(missions)
     (fault,) = rec.events_of("fault")

@@ -45,7 +45,7 @@ def write_record(path, plan, *, complete=True):
     w.fleet(None, "sitl: {count: 4}\n", plan.fleet)
     w.plan(plan.to_dict())
     p = PlanPath(plan)
-    t_sp = np.arange(p.start, p.end, 0.05)
+    t_sp = np.union1d(np.arange(p.start, p.end, 0.05), [p.end])  # the stream ends on the plan's end
     t_tm = np.arange(p.start, p.end, 1 / 30)
     k = 0
     for t in np.union1d(t_sp, t_tm):

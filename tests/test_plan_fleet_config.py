@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.fleet_file import FleetConfig, grid_vehicles, load_fleet
+from clipswarm_gcs.fleet_file import DEFAULT_GRID_SPACING, FleetConfig, grid_vehicles, load_fleet
 
 SITL = Path(__file__).resolve().parents[1] / "sitl"
 
@@ -40,7 +40,7 @@ def test_sitl_count_generates_a_ground_grid():
     homes = config.homes()
     assert len(homes) == 12 and np.allclose(homes[:, 2], 0.0)
     d = np.linalg.norm(homes[:, None] - homes[None], axis=-1) + np.eye(12) * 1e9
-    assert d.min() == pytest.approx(5.0)
+    assert d.min() == pytest.approx(DEFAULT_GRID_SPACING)
     ports = [int(v.url.rsplit(":", 1)[1]) for v in config.vehicles]
     assert ports[:10] == list(range(14540, 14550)) and ports[10:] == [14549, 14549]  # PX4: >= 10 share 14549
     single = grid_vehicles(4, single_port=True, port_base=15000)
@@ -70,6 +70,9 @@ def test_sitl_count_generates_a_ground_grid():
                    {"url": "udpin://127.0.0.1:1", "sysid": 1, "home": {"east": 9, "north": 0}}]}, "same url and sysid"),
     ({"vehicles": [{"url": "udpin://127.0.0.1:1", "sysid": 1, "home": {"east": 0, "north": 0}},
                    {"url": "udpin://127.0.0.1:2", "sysid": 2, "home": {"east": 2, "north": 0}}]}, "2.00 m apart"),
+    ({"vehicles": [{"url": "udpin://127.0.0.1:1", "sysid": 1, "home": {"east": 0, "north": 0}},
+                   {"url": "udpin://127.0.0.1:2", "sysid": 2, "home": {"east": 4, "north": 0}}]},
+     "4.00 m apart, closer than 5 m (limits.min_separation 3 m + 2 x limits.tracking_allowance 1 m)"),
 ])
 def test_mistakes_name_the_file_and_field(tmp_path, data, message):
     path = tmp_path / "fleet.yaml"

@@ -2,11 +2,12 @@
 
 import numpy as np
 import pytest
+from rich.console import Console
 
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.fleet_file import FleetConfig, Limits
 from clipswarm_gcs.formation.types import Formation
-from clipswarm_gcs.planning.export import write_outputs
+from clipswarm_gcs.planning.export import safety_table, write_outputs
 from clipswarm_gcs.planning.geometry import UP
 from clipswarm_gcs.planning.planner import PlanOptions, Timeline, cruise_conflicts, layered_move, plan_show
 from clipswarm_gcs.planning.safety import check
@@ -26,8 +27,8 @@ def swap_plan(repair: bool) -> Plan:
     up = homes + [0, 0, 10]
     timeline = Timeline(homes, DT)
     timeline.add("takeoff", line_moves(homes, up, LIMITS, DT))
-    move = layered_move(up, up[::-1], LIMITS, dt=DT, layer_spacing=4.0, start_normal=UP, goal_normal=UP,
-                        repair=repair)
+    move = layered_move(up, up[::-1], LIMITS, dt=DT, layer_spacing=LIMITS.checked_separation + 1, start_normal=UP,
+                        goal_normal=UP, repair=repair)
     timeline.add_move(("leave", "transition", "approach"), move, 0)
     timeline.add("land", line_moves(up[::-1], homes[::-1], LIMITS, DT))
     pos, vel, phases = timeline.sample()
@@ -42,7 +43,7 @@ def swap_plan(repair: bool) -> Plan:
 def test_swap_at_one_altitude_is_repaired_with_a_layer(tmp_path):
     plan = swap_plan(repair=True)
     assert plan.safety.ok, [v.describe(plan.names) for v in plan.safety.violations]
-    assert plan.safety.min_distance >= LIMITS.min_separation
+    assert plan.safety.min_distance >= LIMITS.checked_separation
     assert [p.name for p in plan.phases] == ["takeoff", "leave", "transition", "approach", "land"]
     assert all(p.layers == 2 for p in plan.phases[1:4])
     write_outputs(plan, tmp_path / "out")
@@ -90,6 +91,18 @@ def test_a_clean_plan_passes():
     np.testing.assert_allclose(report.closest, 10.0)
 
 
+def test_separation_is_checked_with_a_tracking_allowance_each_side():
+    pos, vel = synthetic()
+    pos[:, 1, 0] = 4.0  # vehicles 0 and 1 stand 4 m apart: over min_separation 3 m, under 3 + 2 x 1 m
+    report = check(pos, vel, 10.0, LIMITS)
+    (v,) = report.violations
+    assert v.kind == "separation" and v.vehicles == [0, 1] and v.limit == report.checked_separation == 5.0
+    console = Console(width=200, record=True)
+    console.print(safety_table(report, ["a", "b", "c"]))
+    assert "5 m (3 + 2 x 1 tracking)" in console.export_text()
+    assert check(pos, vel, 10.0, Limits(tracking_allowance=0.0)).ok
+
+
 @pytest.mark.parametrize("kind", ["speed_xy", "speed_up", "speed_down", "acceleration", "floor", "ceiling",
                                   "geofence", "separation"])
 def test_each_limit_is_caught_with_vehicle_time_and_value(kind):
@@ -129,11 +142,13 @@ def test_each_limit_is_caught_with_vehicle_time_and_value(kind):
 
 def test_a_show_that_needs_layers_gets_them_or_is_refused(tmp_path):
     """Homes on an east-west row 3 m apart, targets on a north-south row 3.5 m apart, lying flat: every
-    straight pair of moves is perpendicular and dips to 2.3 m. Repair stacks them; without it, refused."""
+    straight pair of moves is perpendicular and dips to 2.3 m. Repair stacks them; without it, refused.
+    (No tracking allowance: the 3 m minimum is all that is checked.)"""
     config = FleetConfig.from_dict({
         "vehicles": [{"url": f"udpin://127.0.0.1:{14540 + i}", "sysid": i + 1, "home": {"east": 3.0 * i, "north": 0}}
                      for i in range(5)],
-        "show": {"plane": "horizontal", "altitude": 10, "size": 14, "center": [6, 20]}})
+        "show": {"plane": "horizontal", "altitude": 10, "size": 14, "center": [6, 20]},
+        "limits": {"tracking_allowance": 0.0}})
     line = Formation(positions=np.stack([np.full(5, 50.0), np.linspace(10, 90, 5)], axis=1), prompt="a line", score=0)
     repaired = plan_show(config, [line])
     assert repaired.safety.ok, [v.describe(repaired.names) for v in repaired.safety.violations]

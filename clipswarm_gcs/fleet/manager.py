@@ -742,8 +742,8 @@ class FleetManager:
         to the first hover (or on to the last) for all of them together stays collision-free
         among them; stretches where nobody moves are skipped. Of the two ways, the one that
         keeps farther from the vehicles that stay behind (held, faulty, lost) is taken, or the
-        shorter one if both keep min_separation from them (on to the end comes down to the
-        low hover over home, from which PX4 lands close to it).
+        shorter one if both keep the checked separation from them (on to the end comes down to
+        the low hover over home, from which PX4 lands close to it).
         """
         assert self._stream is not None
         path, stream = self._path, self._stream
@@ -751,7 +751,7 @@ class FleetManager:
         staying = [s for s in self._airborne() if s not in sysids]
         options = [(path.still_until(t), path.start, -1.0), (t, path.end, 1.0)]
         scored = [(self._clearance(sysids, staying, a, b), a, b, r) for a, b, r in options]
-        clear = self.config.limits.min_separation
+        clear = self.config.limits.checked_separation
         clearance, t_from, target, rate = max(scored, key=lambda x: (min(x[0], clear), -abs(x[2] - x[1])))
         for sid in sysids:
             stream.follow([sid])

@@ -94,6 +94,9 @@ def plot_plan(plan: Plan, path: Path) -> Path:
     alt.axhline(plan.limits["min_altitude"], color="orange", ls="--", lw=0.8, label="floor (no sideways motion)")
     sep.plot(times, plan.safety.closest if plan.safety else np.zeros_like(times), lw=1, label="closest pair")
     sep.axhline(plan.limits["min_separation"], color="r", ls="--", lw=1, label="min separation")
+    if plan.safety and plan.safety.checked_separation > plan.limits["min_separation"]:
+        sep.axhline(plan.safety.checked_separation, color="orange", ls="--", lw=1,
+                    label="checked: + 2 x tracking allowance")
     for ax in (alt, sep):
         for phase in plan.phases[1:]:
             ax.axvline(phase.t_start, color="k", lw=0.3, alpha=0.4)
@@ -118,9 +121,10 @@ def safety_table(report: SafetyReport, names: list[str]):
     for col in ("check", "limit", "worst", "where", "result"):
         table.add_column(col)
     pair = " & ".join(names[i] for i in report.min_distance_pair)
+    checked, least = report.checked_separation, lim["min_separation"]
     measured = {
-        "separation": ((lim["min_separation"], report.min_distance, f"{pair} at {report.min_distance_t:.1f} s")
-                       if np.isfinite(report.min_distance) else (lim["min_separation"], None, "one vehicle")),
+        "separation": ((checked, report.min_distance, f"{pair} at {report.min_distance_t:.1f} s")
+                       if np.isfinite(report.min_distance) else (checked, None, "one vehicle")),
         "speed_xy": (lim["max_speed_xy"], report.max_speed_xy, ""),
         "speed_up": (lim["max_speed_up"], report.max_speed_up, ""),
         "speed_down": (lim["max_speed_down"], report.max_speed_down, ""),
@@ -135,6 +139,8 @@ def safety_table(report: SafetyReport, names: list[str]):
         if worst is not None:
             value, where = worst.value, f"{' & '.join(names[i] for i in worst.vehicles)} at {worst.t:.1f} s"
         n_bad = sum(v.kind == kind for v in report.violations)
+        if kind == "separation" and checked > least:
+            unit += f" ({least:g} + 2 x {(checked - least) / 2:g} tracking)"
         table.add_row(kind, "-" if limit is None else f"{limit:g} {unit}",
                       "-" if value is None else f"{value:.2f} {unit}", where,
                       "[green]ok[/]" if not n_bad else f"[red]{n_bad} violation(s)[/]")

@@ -4,8 +4,9 @@ The canvas (x right, y up, [0, 100]^2) is centred on `show.center` at `show.alti
 scaled so that its larger side spans `show.size` metres. A horizontal shape lies flat with
 canvas-up along `show.heading`; a vertical one stands upright, seen un-mirrored by someone
 looking along the heading, and vehicles queue behind it (along the heading) when they need
-layers. Shapes that cannot keep `limits.min_separation` or that leave the altitude band or
-the geofence are refused here, before any planning, with what to change.
+layers. Shapes that cannot keep `limits.checked_separation` (min_separation plus each
+vehicle's tracking allowance) or that leave the altitude band or the geofence are refused
+here, before any planning, with what to change.
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ def closest_pair(points: np.ndarray) -> tuple[float, int, int]:
 def required_spacing(show: ShowGeometry, limits: Limits) -> float:
     """The closest two formation points may be, as a fraction of the formation's span, for
     `place_formation` to accept it: the search's `SearchParams.spacing` (with 2 % to spare)."""
-    return min(0.99, 1.02 * limits.min_separation / show.size)
+    return min(0.99, 1.02 * limits.checked_separation / show.size)
 
 
 def place_formation(formation: Formation, show: ShowGeometry, limits: Limits) -> PlacedFormation:
@@ -66,10 +67,10 @@ def place_formation(formation: Formation, show: ShowGeometry, limits: Limits) ->
         raise UserError(f"formation points {i} and {j} coincide, so no scaling can separate them; "
                         "re-run the search (or drop one point)")
     scale = show.size / span if span > 0 else 1.0
-    if d_min * scale < limits.min_separation:
-        need = limits.min_separation / d_min * span
+    if d_min * scale < limits.checked_separation:
+        need = limits.checked_separation / d_min * span
         raise UserError(f"formation points {i} and {j} would be {d_min * scale:.2f} m apart at show.size "
-                        f"{show.size:g} m, closer than limits.min_separation {limits.min_separation:g} m; "
+                        f"{show.size:g} m, closer than {limits.describe_separation()}; "
                         f"set show.size to at least {need:.1f} m, or use a formation with fewer robots")
     u, v = ((canvas - (lo + hi) / 2) * scale).T
     right, forward = heading_axes(show.heading)

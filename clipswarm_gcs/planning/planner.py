@@ -20,12 +20,13 @@ touched down metres from home).
 The normal of the ground and of a horizontal shape is up; that of a vertical shape is its
 heading (vehicles queue behind it). Moving along a plane's normal keeps every pair exactly as
 far apart as in that plane, so phases 1 and 3 are safe whenever homes and shape points are
-`min_separation` apart (which the fleet file and `geometry` enforce). In phase 2 each pair's
-relative motion is a straight line, so its closest approach is computed exactly for every pair;
-vehicles that would come too close are moved to other layers, `layer_spacing` apart along the
-normals, each to the lowest layer whose cruise clears every vehicle already placed (exact test).
-For horizontal shapes a free layer always exists, as different layers stay that far apart
-vertically all through the cruise. Whatever the planner did, the sampled plan then goes through
+`limits.checked_separation` apart (min_separation plus each vehicle's tracking allowance, which
+the fleet file and `geometry` enforce). In phase 2 each pair's relative motion is a straight
+line, so its closest approach is computed exactly for every pair; vehicles that would come too
+close are moved to other layers, `layer_spacing` apart along the normals, each to the lowest
+layer whose cruise clears every vehicle already placed (exact test). For horizontal shapes a
+free layer always exists, as layers k apart stay k * layer_spacing apart vertically all through
+the cruise. Whatever the planner did, the sampled plan then goes through
 the independent safety check (`safety.check`).
 """
 
@@ -48,7 +49,8 @@ from clipswarm_gcs.planning.types import Phase, Plan
 MAX_LAYERS = 8
 """Layers tried per vehicle before leaving a conflict to the safety check."""
 MARGIN = 0.01
-"""Metres added to min_separation when looking for conflicts, so rounding cannot tip a pair under it."""
+"""Metres added to the checked separation when looking for conflicts, so rounding cannot tip a pair
+under it."""
 LAND_HOVER_M = 1.2
 """Height (m) over its home of the hover each vehicle descends to before PX4 lands it."""
 LAND_DESCENT_M_S = 1.0
@@ -155,7 +157,7 @@ def layered_move(starts: np.ndarray, goals: np.ndarray, limits: Limits, *, dt: f
     c_s = np.where(m, starts + off_s[:, None] * n_s, starts)
     c_g = np.where(m, goals + off_g[:, None] * n_g, starts)
     step_s, step_g = np.where(m, layer_spacing * n_s, 0.0), np.where(m, layer_spacing * n_g, 0.0)
-    layer = (choose_layers(c_s, c_g, step_s, step_g, moving, limits.min_separation + MARGIN) if repair
+    layer = (choose_layers(c_s, c_g, step_s, step_g, moving, limits.checked_separation + MARGIN) if repair
              else np.zeros(n, int))
     c_s, c_g = c_s + layer[:, None] * step_s, c_g + layer[:, None] * step_g
     end = np.where(m, goals, starts)

@@ -3,7 +3,8 @@
 It looks only at the sampled trajectories (positions and velocities in the show frame at a
 fixed rate of at least 10 Hz), not at how the planner made them, and checks for every sample:
 
-- separation: the distance between every pair of vehicles (a k-d tree per distinct sample);
+- separation: the distance between every pair of vehicles (a k-d tree per distinct sample),
+  against `limits.checked_separation` (min_separation plus each vehicle's tracking allowance);
 - speeds: horizontal, climb and descent, by finite differences of the positions;
 - acceleration: finite differences of the velocities (magnitude);
 - floor: no sideways motion below `min_altitude` (Skybrush's rule: take off and land vertically);
@@ -71,6 +72,7 @@ class SafetyReport:
     duration: float
     vehicles: int
     limits: dict[str, Any]
+    checked_separation: float  # what separation was checked against: min_separation + 2 * tracking_allowance
     min_distance: float
     min_distance_t: float
     min_distance_pair: list[int]
@@ -106,6 +108,7 @@ class SafetyReport:
         d["violations"] = [Violation(**v) for v in d.get("violations", [])]
         d["closest"] = np.array([np.inf if c is None else c for c in d.get("closest", [])], float)
         d["min_distance"] = np.inf if d.get("min_distance") is None else d["min_distance"]
+        d.setdefault("checked_separation", d["limits"]["min_separation"])  # plans checked before the allowance
         return cls(**d)
 
 
@@ -167,7 +170,7 @@ def check(positions: np.ndarray, velocities: np.ndarray, sample_hz: float, limit
     mid = times[:-1] + dt / 2
     violations: list[Violation] = []
 
-    closest, (d_min, d_t, d_pair), sep = _separation(positions, times, limits.min_separation)
+    closest, (d_min, d_t, d_pair), sep = _separation(positions, times, limits.checked_separation)
     violations += sep
 
     step = np.diff(positions, axis=0) / dt  # (T-1, N, 3): mean velocity over each interval
@@ -197,7 +200,7 @@ def check(positions: np.ndarray, velocities: np.ndarray, sample_hz: float, limit
 
     return SafetyReport(
         sample_hz=sample_hz, duration=float(times[-1]) if n_t else 0.0, vehicles=n,
-        limits=limits.model_dump(mode="json"),
+        limits=limits.model_dump(mode="json"), checked_separation=limits.checked_separation,
         min_distance=d_min, min_distance_t=d_t, min_distance_pair=d_pair,
         max_speed_xy=peak(speed_xy), max_speed_up=max(peak(up), 0.0), max_speed_down=max(peak(down), 0.0),
         max_acceleration=peak(accel), max_altitude=peak(z), violations=violations, closest=closest)
