@@ -22,7 +22,7 @@ def test_a_pair_is_found_in_the_show_frame_once_lower_one_first():
     air = np.ones(3, bool)
     apart = ned_at({1: (0, 0, 5), 2: (4, 0, 5), 3: (8, 0, 5)})
     assert monitor.check(SYSIDS, apart, air) == []
-    # vehicle 2 drifts west and up, to 1.5 m from vehicle 1 (its own NED says it moved 2.5 m, not 4)
+    # vehicle 2 drifts 2.8 m west and 0.9 m up: 1.5 m from vehicle 1 (their raw NEDs are 2.9 m apart)
     close = ned_at({1: (0, 0, 5), 2: (1.2, 0, 5.9), 3: (8, 0, 5)})
     (c,) = monitor.check(SYSIDS, close, air)
     assert (c.lower, c.upper) == (1, 2) and abs(c.distance_m - 1.5) < 1e-9

@@ -26,8 +26,8 @@ line, so its closest approach is computed exactly for every pair; vehicles that 
 close are moved to other layers, `layer_spacing` apart along the normals, each to the lowest
 layer whose cruise clears every vehicle already placed (exact test). For horizontal shapes a
 free layer always exists, as layers k apart stay k * layer_spacing apart vertically all through
-the cruise. Whatever the planner did, the sampled plan then goes through
-the independent safety check (`safety.check`).
+the cruise. Whatever the planner did, the sampled plan then goes through the independent safety
+check (`safety.check`).
 """
 
 from __future__ import annotations
