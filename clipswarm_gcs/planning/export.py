@@ -139,9 +139,10 @@ def safety_table(report: SafetyReport, names: list[str]):
         if worst is not None:
             value, where = worst.value, f"{' & '.join(names[i] for i in worst.vehicles)} at {worst.t:.1f} s"
         n_bad = sum(v.kind == kind for v in report.violations)
+        limit_text = "-" if limit is None else f"{limit:g} {unit}"
         if kind == "separation" and checked > least:
-            unit += f" ({least:g} + 2 x {(checked - least) / 2:g} tracking)"
-        table.add_row(kind, "-" if limit is None else f"{limit:g} {unit}",
+            limit_text += f" ({least:g} + 2 x {(checked - least) / 2:g} tracking)"
+        table.add_row(kind, limit_text,
                       "-" if value is None else f"{value:.2f} {unit}", where,
                       "[green]ok[/]" if not n_bad else f"[red]{n_bad} violation(s)[/]")
     return table

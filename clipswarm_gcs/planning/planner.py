@@ -54,9 +54,9 @@ under it."""
 LAND_HOVER_M = 1.2
 """Height (m) over its home of the hover each vehicle descends to before PX4 lands it."""
 LAND_DESCENT_M_S = 1.0
-"""Fastest descent (m/s) to that hover and on to the ground: PX4 flies no descent faster than its
-MPC_Z_VEL_MAX_DN (1.5 m/s by default), whatever `limits.max_speed_down` allows, and a long descent
-at that limit falls ever further behind its setpoints (this leaves a margin)."""
+"""Fastest descent (m/s) to that hover and on to the ground, as PX4's own landing (MPC_Z_V_AUTO_DN):
+PX4 flies no descent faster than MPC_Z_VEL_MAX_DN (1.5 m/s by default) whatever
+`limits.max_speed_down` allows, and a long descent at that limit falls ever further behind."""
 
 
 @dataclass(frozen=True)
