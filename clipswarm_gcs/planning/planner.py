@@ -12,20 +12,22 @@ synchronised phases:
 3. arrive (`approach`, `descend`): along the goal's normal into the goal.
 
 The way home ends in a `descend` straight down to a low hover `LAND_HOVER_M` over each home,
-still under offboard, and a last `land` phase from there to the ground, which PX4's land mode
-flies once the vehicle has settled on the hover (PX4 lands where it starts; started higher up
-from a vehicle still catching up with its setpoint, it touched down metres from home).
+still under offboard and no faster than `LAND_DESCENT_M_S`, and a last `land` phase from there
+to the ground, which PX4's land mode flies once the vehicle has settled on the hover (PX4 lands
+where it starts; started higher up from a vehicle still catching up with its setpoint, it
+touched down metres from home).
 
 The normal of the ground and of a horizontal shape is up; that of a vertical shape is its
 heading (vehicles queue behind it). Moving along a plane's normal keeps every pair exactly as
 far apart as in that plane, so phases 1 and 3 are safe whenever homes and shape points are
-`min_separation` apart (which the fleet file and `geometry` enforce). In phase 2 each pair's
-relative motion is a straight line, so its closest approach is computed exactly for every pair;
-vehicles that would come too close are moved to other layers, `layer_spacing` apart along the
-normals, each to the lowest layer whose cruise clears every vehicle already placed (exact test).
-For horizontal shapes a free layer always exists, as different layers stay that far apart
-vertically all through the cruise. Whatever the planner did, the sampled plan then goes through
-the independent safety check (`safety.check`).
+`limits.checked_separation` apart (min_separation plus each vehicle's tracking allowance, which
+the fleet file and `geometry` enforce). In phase 2 each pair's relative motion is a straight
+line, so its closest approach is computed exactly for every pair; vehicles that would come too
+close are moved to other layers, `layer_spacing` apart along the normals, each to the lowest
+layer whose cruise clears every vehicle already placed (exact test). For horizontal shapes a
+free layer always exists, as layers k apart stay k * layer_spacing apart vertically all through
+the cruise. Whatever the planner did, the sampled plan then goes through the independent safety
+check (`safety.check`).
 """
 
 from __future__ import annotations
@@ -47,9 +49,14 @@ from clipswarm_gcs.planning.types import Phase, Plan
 MAX_LAYERS = 8
 """Layers tried per vehicle before leaving a conflict to the safety check."""
 MARGIN = 0.01
-"""Metres added to min_separation when looking for conflicts, so rounding cannot tip a pair under it."""
+"""Metres added to the checked separation when looking for conflicts, so rounding cannot tip a pair
+under it."""
 LAND_HOVER_M = 1.2
 """Height (m) over its home of the hover each vehicle descends to before PX4 lands it."""
+LAND_DESCENT_M_S = 1.0
+"""Fastest descent (m/s) to that hover and on to the ground, as PX4's own landing (MPC_Z_V_AUTO_DN):
+PX4 flies no descent faster than MPC_Z_VEL_MAX_DN (1.5 m/s by default) whatever
+`limits.max_speed_down` allows, and a long descent at that limit falls ever further behind."""
 
 
 @dataclass(frozen=True)
@@ -133,11 +140,12 @@ class Move:
 def layered_move(starts: np.ndarray, goals: np.ndarray, limits: Limits, *, dt: float, layer_spacing: float,
                  start_normal: np.ndarray, goal_normal: np.ndarray, start_offset: np.ndarray | None = None,
                  goal_offset: np.ndarray | None = None, moving: np.ndarray | None = None, repair: bool = True,
-                 velocities: np.ndarray | None = None) -> Move:
+                 velocities: np.ndarray | None = None, arrive_limits: Limits | None = None) -> Move:
     """Move vehicles from `starts` to `goals` (n, 3), both in the show frame, in three phases.
 
     Cruise endpoints: starts + (start_offset + layer * layer_spacing) * start_normal, and the same
-    at the goal side. Vehicles not `moving` stay put (and count as obstacles).
+    at the goal side. Vehicles not `moving` stay put (and count as obstacles). `arrive_limits`
+    (default `limits`) time the arrival.
     """
     n = len(starts)
     moving = np.ones(n, bool) if moving is None else moving
@@ -149,13 +157,13 @@ def layered_move(starts: np.ndarray, goals: np.ndarray, limits: Limits, *, dt: f
     c_s = np.where(m, starts + off_s[:, None] * n_s, starts)
     c_g = np.where(m, goals + off_g[:, None] * n_g, starts)
     step_s, step_g = np.where(m, layer_spacing * n_s, 0.0), np.where(m, layer_spacing * n_g, 0.0)
-    layer = (choose_layers(c_s, c_g, step_s, step_g, moving, limits.min_separation + MARGIN) if repair
+    layer = (choose_layers(c_s, c_g, step_s, step_g, moving, limits.checked_separation + MARGIN) if repair
              else np.zeros(n, int))
     c_s, c_g = c_s + layer[:, None] * step_s, c_g + layer[:, None] * step_g
     end = np.where(m, goals, starts)
     return Move(leave=line_moves(starts, c_s, limits, dt, velocities),
                 cruise=capt_move(c_s, c_g, limits, dt),
-                arrive=line_moves(c_g, end, limits, dt), layers=layer)
+                arrive=line_moves(c_g, end, arrive_limits or limits, dt), layers=layer)
 
 
 class Timeline:
@@ -247,10 +255,12 @@ def plan_show(fleet: FleetConfig, formations: list[Formation], options: PlanOpti
         current, normal = goals, shape.normal
 
     hover = homes + np.where(active, LAND_HOVER_M, 0.0)[:, None] * UP
+    landing = limits.model_copy(update={"max_speed_down": min(limits.max_speed_down, LAND_DESCENT_M_S)})
     move = layered_move(current, hover, limits, start_normal=normal, goal_normal=UP,
-                        goal_offset=np.where(active, current[:, 2] - hover[:, 2], 0.0), moving=active, **common)
+                        goal_offset=np.where(active, current[:, 2] - hover[:, 2], 0.0), moving=active,
+                        arrive_limits=landing, **common)
     timeline.add_move(("leave", "return", "descend"), move, None)
-    timeline.add("land", line_moves(hover, homes, limits, dt))
+    timeline.add("land", line_moves(hover, homes, landing, dt))
     layers.append(move.layers.tolist())
 
     positions, vels, phases = timeline.sample()
