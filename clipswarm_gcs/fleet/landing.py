@@ -3,26 +3,30 @@
 PX4's land mode comes straight down from wherever it is switched on and does not steer back
 over home. Commanded as soon as the plan's clock reached the landing point, while vehicles were
 still catching up with their setpoints ~1 m away, PX4 SITL touched down 1.3-2.6 m from home.
-So the plan descends under offboard to a low hover over each home, and PX4 lands a vehicle
-only once it has been near that hover point and nearly still for a moment (or after a timeout,
-since a vehicle that cannot settle must still come down).
+So the plan descends under offboard to a low hover over each home, and PX4 lands each vehicle
+as soon as it has been near that hover point and nearly still for a moment (or after a timeout,
+since a vehicle that cannot settle must still come down). Each one goes on its own: a hover
+wanders (PX4 SITL: 0.2-1 m off a still setpoint), so a settled vehicle kept waiting for the
+others would have drifted off again by the time it lands.
 """
 
 from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Awaitable, Callable, Sequence
 
 from clipswarm_gcs.fleet.vehicle import Vehicle, VehicleState
 from clipswarm_gcs.mission.record import MissionWriter
 
 SETTLE_RADIUS_M = 0.3
 """Horizontal distance from its hover setpoint within which a vehicle counts as over home."""
-SETTLE_SPEED_M_S = 0.2
-"""Speed below which a vehicle counts as still."""
-SETTLE_HOLD_S = 1.0
-"""How long a vehicle has to stay near and still."""
+SETTLE_SPEED_M_S = 0.3
+"""Speed below which a vehicle counts as still (PX4 SITL's hover wander moves at ~0.25 m/s)."""
+SETTLE_HOLD_S = 0.5
+"""How long a vehicle has to stay near and still. On the fake, which wanders as PX4 SITL does,
+0.3 m / 0.3 m/s / 0.5 s touched down closer to home (0.28 m mean, 40 seeded hovers) than
+0.3 m / 0.2 m/s / 1 s (0.35 m: more of them time out) or landing at once (0.44 m)."""
 SETTLE_TIMEOUT_S = 15.0
 """Longest wait for the slowest vehicle; then they land anyway."""
 
@@ -51,11 +55,12 @@ class Settling:
         return now - self._since.setdefault(sysid, now) >= self.hold_s
 
 
-async def settle(vehicles: Sequence[Vehicle], clock: Callable[[], float], record: MissionWriter,
-                 check: Callable[[], None] = lambda: None, timeout_s: float = SETTLE_TIMEOUT_S) -> None:
-    """Wait until every vehicle has settled on its current setpoint, or the timeout; record each one.
-
-    `check` runs on every step (the flight's fault check: it may raise to stop the wait)."""
+async def land_when_settled(vehicles: Sequence[Vehicle], clock: Callable[[], float], record: MissionWriter,
+                            land: Callable[[list[int]], Awaitable[None]], check: Callable[[], None] = lambda: None,
+                            timeout_s: float = SETTLE_TIMEOUT_S) -> None:
+    """Hand each vehicle to `land` (sysids) as soon as it has settled on its setpoint, the rest at
+    the timeout; record each one. `check` runs on every step (the flight's fault check: it may
+    raise to stop the wait)."""
     rule = Settling()
     start = clock()
     waiting = {v.sysid: v for v in vehicles}
@@ -63,12 +68,16 @@ async def settle(vehicles: Sequence[Vehicle], clock: Callable[[], float], record
         check()
         now = clock()
         timed_out = now - start > timeout_s
+        ready = []
         for sid, v in list(waiting.items()):
             offset = hover_offset(v.state)
             if rule.update(sid, offset, now) or timed_out:
                 del waiting[sid]
+                ready.append(sid)
                 record.event("settled", sysid=sid, settled=not timed_out, waited_s=round(now - start, 2),
                              offset_m=None if offset is None else round(offset[0], 3))
+        if ready:
+            await land(ready)
         if not waiting:
             return
         await asyncio.sleep(0.05)

@@ -3,7 +3,7 @@
 Sequence: connect (every listed sysid, or an error naming the missing ones) ->
 preflight (health, home, battery, position: a report per vehicle) -> arm ->
 take off -> stream setpoints -> offboard -> follow the plan down to a low hover
-over each home -> settle there (`landing.py`) -> land -> disarm.
+over each home -> land each one once settled there (`landing.py`) -> disarm.
 
 One asyncio task streams the setpoints of every vehicle at a steady rate (20 Hz
 by default, ten times PX4's 2 Hz minimum; `stream.py`); a watchdog task turns a lost link, a vehicle off its trajectory or
@@ -32,7 +32,7 @@ from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkConnectio
 
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.fleet_file import FleetConfig
-from clipswarm_gcs.fleet.landing import Touchdowns, settle
+from clipswarm_gcs.fleet.landing import Touchdowns, land_when_settled
 from clipswarm_gcs.fleet.policy import Action, Fault, FaultEvent, Policy, Response, respond
 from clipswarm_gcs.fleet.separation import SeparationMonitor
 from clipswarm_gcs.fleet.vehicle import CommandFailed, Vehicle
@@ -501,15 +501,19 @@ class FleetManager:
         self._set_phase("settling", 1.0)
 
     async def _land(self, sysids: list[int]) -> None:
-        """Land these vehicles once they have settled on the plan's last hover, low over their homes;
-        then disarm."""
-        await settle([self.vehicles[s] for s in sysids], self.clock, self.record, self._raise_pending)
+        """Land each of these vehicles once it has settled on the plan's last hover, low over its
+        home; then disarm them."""
+
+        async def land(ready: list[int]) -> None:
+            for sid in ready:
+                self._release(sid)
+            await self._all({sid: self.vehicles[sid].land for sid in ready}, Fault.COMMAND_FAILED)
+            for sid in ready:
+                self.vehicles[sid].state.status = "landing"
+
+        await land_when_settled([self.vehicles[s] for s in sysids], self.clock, self.record, land,
+                                self._raise_pending)
         self._set_phase("landing")
-        for sid in sysids:
-            self._stream.release(sid) if self._stream else None
-        await self._all({sid: self.vehicles[sid].land for sid in sysids}, Fault.COMMAND_FAILED)
-        for sid in sysids:
-            self.vehicles[sid].state.status = "landing"
         await self._wait(lambda: all(self._on_ground(s) for s in sysids), self.options.land_timeout_s,
                          lambda: FaultEvent(Fault.COMMAND_FAILED, next(s for s in sysids if not self._on_ground(s)),
                                             "not landed in time"))
@@ -764,10 +768,15 @@ class FleetManager:
         deadline = self.clock() + abs(target - t_from) + 30.0
         while not stream.plan_clock.reached(self.clock()) and self.clock() < deadline:
             await asyncio.sleep(0.05)
-        await settle([self.vehicles[s] for s in sysids if s not in self._lost], self.clock, self.record)
-        for sid in [s for s in sysids if s not in self._lost]:
-            self._release(sid)
-            self._waiting_to_land.add(sid)
+
+        async def land(ready: list[int]) -> None:
+            for sid in ready:
+                self._release(sid)
+                self._waiting_to_land.add(sid)
+            await self._land_when_clear()
+
+        await land_when_settled([self.vehicles[s] for s in sysids if s not in self._lost], self.clock, self.record,
+                                land)
 
     def _clearance(self, moving: list[int], staying: list[int], t_from: float, t_to: float) -> float:
         """Closest approach of `moving` (flying the plan from t_from to t_to) to where `staying` are now."""
