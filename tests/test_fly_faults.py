@@ -185,8 +185,9 @@ def test_two_vehicles_too_close_both_hold_then_everyone_lands(tmp_path):
                      "--missions", str(missions), "--no-live", "--max-deviation", "5")
     assert result.returncode == 3, result.stderr[-3000:]
     rec = only_record(missions)
-    (fault,) = rec.events_of("fault")
-    assert fault["detail"]["fault"] == "too_close" and {fault["sysid"], fault["detail"]["peer"]} == {1, 2}
+    faults = rec.events_of("fault")  # the first starts the policy; the upper one may come down beside the lower
+    assert faults and all(f["detail"]["fault"] == "too_close" and {f["sysid"], f["detail"]["peer"]} == {1, 2}
+                          for f in faults)
     (policy,) = policy_events(rec)
     assert policy["detail"]["reason"].startswith("too_close (vehicles")
     assert policy["detail"]["now"] == {"1": "hold", "2": "hold", "3": "hold"}

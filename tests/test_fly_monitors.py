@@ -27,6 +27,8 @@ def test_a_pair_is_found_in_the_show_frame_once_lower_one_first():
     (c,) = monitor.check(SYSIDS, close, air)
     assert (c.lower, c.upper) == (1, 2) and abs(c.distance_m - 1.5) < 1e-9
     assert monitor.check(SYSIDS, close, air) == []  # still close: not reported again
+    barely = ned_at({1: (0, 0, 5), 2: (2.3, 0, 5), 3: (8, 0, 5)})  # 2.3 m: over the minimum, within its margin
+    assert monitor.check(SYSIDS, barely, air) == [] and monitor.check(SYSIDS, close, air) == []  # one wander
     monitor.check(SYSIDS, apart, air)
     assert [(c.lower, c.upper) for c in monitor.check(SYSIDS, close, air)] == [(1, 2)]  # a new approach
 

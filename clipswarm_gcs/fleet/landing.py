@@ -59,8 +59,9 @@ async def land_when_settled(vehicles: Sequence[Vehicle], clock: Callable[[], flo
                             land: Callable[[list[int]], Awaitable[None]], check: Callable[[], None] = lambda: None,
                             timeout_s: float = SETTLE_TIMEOUT_S) -> None:
     """Hand each vehicle to `land` (sysids) as soon as it has settled on its setpoint, the rest at
-    the timeout; record each one. `check` runs on every step (the flight's fault check: it may
-    raise to stop the wait)."""
+    the timeout; record each one. `land` is awaited on every step, with the vehicles that settled
+    since the last (often none), so that it can look after others meanwhile; `check` runs on every
+    step too (the flight's fault check: it may raise to stop the wait)."""
     rule = Settling()
     start = clock()
     waiting = {v.sysid: v for v in vehicles}
@@ -76,8 +77,7 @@ async def land_when_settled(vehicles: Sequence[Vehicle], clock: Callable[[], flo
                 ready.append(sid)
                 record.event("settled", sysid=sid, settled=not timed_out, waited_s=round(now - start, 2),
                              offset_m=None if offset is None else round(offset[0], 3))
-        if ready:
-            await land(ready)
+        await land(ready)
         if not waiting:
             return
         await asyncio.sleep(0.05)

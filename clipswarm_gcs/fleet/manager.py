@@ -767,6 +767,7 @@ class FleetManager:
             self.on_message(f"going home passes {clearance:.1f} m from vehicles {staying}", "bold red")
         deadline = self.clock() + abs(target - t_from) + 30.0
         while not stream.plan_clock.reached(self.clock()) and self.clock() < deadline:
+            await self._land_when_clear()  # those waiting to land (e.g. held in PX4 Hold) need not wait for these
             await asyncio.sleep(0.05)
 
         async def land(ready: list[int]) -> None:

@@ -16,6 +16,10 @@ from scipy.spatial import cKDTree
 
 from clipswarm_gcs.frames import ned_to_enu
 
+APART_MARGIN_M = 0.5
+"""A pair reported too close counts as apart again (to be reported anew) only this far beyond
+min_separation, so that a hover's wander (PX4 SITL: 0.2-1 m) about the limit is one conflict."""
+
 
 @dataclass(frozen=True)
 class Conflict:
@@ -30,7 +34,8 @@ class SeparationMonitor:
     """Finds pairs nearer than `min_separation` of which at least one is in the air.
 
     Each pair is reported once when it comes too close, and again only after it has been
-    apart (by `min_separation`) in between. Vehicles both on the ground are never a conflict.
+    apart (by `min_separation + APART_MARGIN_M`) in between. Vehicles both on the ground are never
+    a conflict.
     """
 
     def __init__(self, origins: Mapping[int, np.ndarray], min_separation: float) -> None:
@@ -44,16 +49,18 @@ class SeparationMonitor:
             self._close.clear()
             return []
         enu = ned_to_enu(np.asarray(ned, float), np.array([self.origins[s] for s in sysids]))
-        pairs = cKDTree(enu).query_pairs(self.min_separation, output_type="ndarray")
+        pairs = cKDTree(enu).query_pairs(self.min_separation + APART_MARGIN_M, output_type="ndarray")
         pairs = pairs[np.asarray(airborne, bool)[pairs].any(axis=1)]
         dist = np.linalg.norm(enu[pairs[:, 0]] - enu[pairs[:, 1]], axis=1)
         found = []
         close = set()
         for (i, j), d in zip(pairs.tolist(), dist.tolist()):
-            lower, upper = (i, j) if enu[i, 2] <= enu[j, 2] else (j, i)
             key = (min(sysids[i], sysids[j]), max(sysids[i], sysids[j]))
-            close.add(key)
-            if key not in self._close:
+            if key in self._close:
+                close.add(key)  # not apart yet
+            elif d < self.min_separation:
+                close.add(key)
+                lower, upper = (i, j) if enu[i, 2] <= enu[j, 2] else (j, i)
                 found.append(Conflict(sysids[lower], sysids[upper], d))
         self._close = close
         return sorted(found, key=lambda c: c.distance_m)
