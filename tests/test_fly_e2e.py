@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 from fly_support import ever, last_value, min_separation_flown, only_record, run_cli, write_fleet
@@ -144,3 +145,21 @@ def test_dry_run_plans_and_exports_without_connecting(tmp_path):
     assert {p.name for p in run.iterdir()} == {"formation.json", "plan.json", "skybrush.zip", "plan.png"}
     assert Plan.load(run / "plan.json").safety.ok
     assert "nothing connected" in result.stderr
+
+
+def test_vehicles_that_wander_as_px4_sitl_does_still_fly_the_show_apart_and_land_home(tmp_path):
+    """Every fake vehicle hovers off its setpoints as PX4 SITL does (0.34 m mean): the show still
+    completes, the tracking allowance keeps every pair apart, each lands near its home."""
+    formation = Path(__file__).parent / "data" / "px4-sitl" / "diamond-5" / "formation.json"
+    fleet = write_fleet(tmp_path / "fleet.yaml", 5, size=20.0, faults={"*": {"wander": True}})
+    missions = tmp_path / "missions"
+    result = run_cli("fly", "a diamond", "--fleet", str(fleet), "--formation", str(formation),
+                     "--missions", str(missions), "--no-live")
+    assert result.returncode == 0, result.stderr[-3000:]
+    rec = only_record(missions)
+    errors = tracking_errors(rec)
+    assert max(e.hold_end_m for e in errors) > 0.05  # they really wander (the mean model holds to 0.01 m)
+    assert max(e.max_m for e in errors) < 2.0
+    assert min_separation_flown(rec) > 2.0  # MIN_SEPARATION: the planned 4 m leave room for the wander
+    landed_at = touchdowns(rec)
+    assert sorted(landed_at) == [1, 2, 3, 4, 5] and max(landed_at.values()) < 1.0, landed_at

@@ -79,11 +79,10 @@ class Commander:
 
     def __init__(self, params: ParamStore, faults: Faults, now: float, airframe: Airframe = Airframe(),
                  rng: random.Random | None = None) -> None:
-        """`rng` (seeded) makes the vehicle wander and its landings drift as PX4 SITL's do; None: it flies
-        the mean model and lands straight down."""
+        """`rng` (seeded) sets the heading its landings drift to, and with `faults.wander` drives its wander."""
         self.params = params
         self.faults = faults
-        self.body = Multicopter(airframe=airframe, rng=rng)
+        self.body = Multicopter(airframe=airframe, rng=rng if faults.wander else None)
         self.battery = Battery(faults.battery_pct / 100.0, cells=params.int("BAT1_N_CELLS"))
         self.armed = False
         self.mode = FlightMode.HOLD

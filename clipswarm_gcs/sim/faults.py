@@ -24,6 +24,8 @@ class Faults(BaseModel):
     gps_lost_at: float | None = Field(None, ge=0, description="GPS fix lost at this time (health bits drop)")
     gps_back_at: float | None = Field(None, ge=0, description="GPS fix back at this time")
     battery_pct: float = Field(100.0, gt=0, le=100, description="charge at boot, in percent (low battery: below 15)")
+    wander: bool = Field(False, description="hovers off a still setpoint as PX4 SITL does (0.34 m mean; "
+                                            "SIH's sensor noise through the estimator), from boot")
     setpoint_offset_m: tuple[float, float, float] | None = Field(
         None, description="offboard position setpoints are flown this far off (local NED, m), as by a vehicle "
                           "pushed aside that reports where it really is (fleet files only: a list of three)")
