@@ -165,7 +165,6 @@ _PARAM_LIST = [
     Param("MPC_XY_CRUISE", False, 5.0, "m/s", "horizontal speed in auto modes"),
     Param("MPC_Z_VEL_MAX_UP", False, 3.0, "m/s", "climb rate limit"),
     Param("MPC_Z_VEL_MAX_DN", False, 1.5, "m/s", "descent rate limit"),
-    Param("MPC_ACC_HOR_MAX", False, 5.0, "m/s^2", "horizontal acceleration limit (manual modes)"),
     Param("MPC_ACC_HOR", False, 3.0, "m/s^2", "horizontal acceleration in auto modes"),
     Param("MPC_ACC_UP_MAX", False, 4.0, "m/s^2", "upward acceleration limit"),
     Param("MPC_ACC_DOWN_MAX", False, 3.0, "m/s^2", "downward acceleration limit"),

@@ -99,14 +99,12 @@ class DelayLine:
     def __init__(self, latency: float) -> None:
         self.latency = latency
         self._queue: deque[tuple[float, Target]] = deque()
-        self.current: Target | None = None
+        self.current: Target | None = None  # what the controller acts on now
+        self.newest: Target | None = None  # the last one pushed, whether or not it has arrived
 
     def push(self, target: Target, now: float) -> None:
         self._queue.append((now + self.latency, target))
         self.newest = target
-
-    newest: Target | None = None
-    """The last setpoint pushed, whether or not it has reached the controller."""
 
     def at(self, now: float) -> Target | None:
         """The newest setpoint that has reached the controller by `now`."""
@@ -114,10 +112,6 @@ class DelayLine:
         while queue and queue[0][0] <= now:
             self.current = queue.popleft()[1]
         return self.current
-
-    def clear(self) -> None:
-        self._queue.clear()
-        self.current = None
 
 
 def _finite(x: float) -> float:
