@@ -95,15 +95,22 @@ def fly_stream(stream: Stream, airframe: Airframe = Airframe(), params: ControlP
     return out
 
 
-def compare(stream: Stream, airframe: Airframe = Airframe(), params: ControlParams = ControlParams()) -> Comparison:
-    """PX4's tracking error on `stream` against the fake's, over the stream's span."""
-    fake = fly_stream(stream, airframe, params)
+def compare(stream: Stream, airframe: Airframe = Airframe(), params: ControlParams = ControlParams(),
+            wander_seeds: int = 0) -> Comparison:
+    """PX4's tracking error on `stream` against the fake's, over the stream's span.
+
+    `wander_seeds` = 0: the mean model. Otherwise the fake wanders (seeded 0, 1, ...) and what
+    is compared is its expected error curve (the mean over the seeds) and its mean worst error:
+    PX4's own wander is one draw of a random process, the model predicts its distribution."""
     ref_sp = np.column_stack([stream.setpoints[:, :1], stream.reference])
     px4_err, inside = errors_along(ref_sp, stream.telemetry[:, :4])
-    fake_err, _ = errors_along(ref_sp, np.column_stack([stream.telemetry[:, 0], fake]))
-    px4_err, fake_err = px4_err[inside], fake_err[inside]
+    rngs = [random.Random(seed) for seed in range(wander_seeds)] or [None]
+    curves = [errors_along(ref_sp, np.column_stack([stream.telemetry[:, 0], fly_stream(stream, airframe, params, rng=rng)]))[0][inside]
+              for rng in rngs]
+    px4_err = px4_err[inside]
+    fake_err = np.mean(curves, axis=0)
     rms = float(np.sqrt(np.mean((px4_err - fake_err) ** 2)))
-    return Comparison(stream.name, float(px4_err.max()), float(fake_err.max()), rms)
+    return Comparison(stream.name, float(px4_err.max()), float(np.mean([c.max() for c in curves])), rms)
 
 
 # --- the data -------------------------------------------------------------------------------------
@@ -160,13 +167,15 @@ def shared_streams(data: Path) -> list[Stream]:
     return out
 
 
-def fidelity_table(rows: list[Comparison]) -> str:
-    """A Markdown table of the comparisons, for the README."""
-    lines = ["| stream | PX4 worst (m) | fake worst (m) | fake / PX4 | RMS diff (m) | ok |",
-             "|---|---|---|---|---|---|"]
-    for c in rows:
-        lines.append(f"| {c.name} | {c.px4_max_m:.2f} | {c.fake_max_m:.2f} | {c.worst_ratio:.2f} | "
-                     f"{c.rms_diff_m:.2f} | {'yes' if c.ok else '**no**'} |")
+def fidelity_table(mean: list[Comparison], wander: list[Comparison]) -> str:
+    """A Markdown table for the README: each stream against the mean model and the wandering one."""
+    lines = ["| stream | PX4 worst (m) | mean model: worst (m) | / PX4 | RMS diff (m) | ok "
+             "| wandering: worst (m) | / PX4 | RMS diff (m) | ok |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for m, w in zip(mean, wander):
+        cells = [f"{c.fake_max_m:.2f} | {c.worst_ratio:.2f} | {c.rms_diff_m:.2f} | {'yes' if c.ok else '**no**'}"
+                 for c in (m, w)]
+        lines.append(f"| {m.name} | {m.px4_max_m:.2f} | {cells[0]} | {cells[1]} |")
     return "\n".join(lines)
 
 

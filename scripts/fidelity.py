@@ -1,10 +1,11 @@
 """The fake against real PX4 SITL: every shared setpoint stream replayed through the fake's flight model.
 
-    python scripts/fidelity.py [--data tests/data/px4-sitl] [--latency S --tau S --drag 1/S]
+    python scripts/fidelity.py [--data tests/data/px4-sitl] [--seeds 6] [--latency S --tau S --drag 1/S ...]
 
 Prints, per vehicle of each mission record and per run of response.jsonl, PX4's worst tracking
-error, the fake's, their ratio and the RMS difference of the two error curves (Markdown, as in
-the README). The airframe options override the fitted defaults of `sim.dynamics.Airframe`.
+error and, for the fake's mean model and for the fake wandering as PX4 SITL does (expected error
+over `--seeds` seeded runs), the fake's worst, the ratio and the RMS difference of the two error
+curves (Markdown, as in the README). The airframe options override `sim.dynamics.Airframe`.
 """
 
 from __future__ import annotations
@@ -13,26 +14,33 @@ import argparse
 from dataclasses import fields
 from pathlib import Path
 
-from clipswarm_gcs.fidelity import RMS_TOLERANCE_M, WORST_TOLERANCE, compare, fidelity_table, shared_streams
+from clipswarm_gcs.fidelity import RMS_TOLERANCE_M, WORST_TOLERANCE, Comparison, compare, fidelity_table, shared_streams
 from clipswarm_gcs.sim.dynamics import Airframe
 
 DATA = Path(__file__).resolve().parent.parent / "tests" / "data" / "px4-sitl"
 
 
+def summary(what: str, rows: list[Comparison]) -> str:
+    worst_ok = sum(abs(r.worst_ratio - 1) <= WORST_TOLERANCE for r in rows)
+    rms_ok = sum(r.rms_diff_m <= RMS_TOLERANCE_M for r in rows)
+    return (f"{what}: worst within {WORST_TOLERANCE:.0%} on {worst_ok}/{len(rows)}, RMS difference <= "
+            f"{RMS_TOLERANCE_M} m on {rms_ok}/{len(rows)}, both on {sum(r.ok for r in rows)}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=DATA)
+    parser.add_argument("--seeds", type=int, default=6, help="seeded runs of the wandering fake per stream")
     defaults = Airframe()
     for f in fields(Airframe):
-        parser.add_argument(f"--{f.name}", type=float, default=getattr(defaults, f.name))
+        parser.add_argument(f"--{f.name.replace('_', '-')}", dest=f.name, type=float, default=getattr(defaults, f.name))
     args = parser.parse_args()
     airframe = Airframe(**{f.name: getattr(args, f.name) for f in fields(Airframe)})
-    rows = [compare(s, airframe) for s in shared_streams(args.data)]
-    print(fidelity_table(rows))
-    worst_ok = sum(abs(r.worst_ratio - 1) <= WORST_TOLERANCE for r in rows)
-    rms_ok = sum(r.rms_diff_m <= RMS_TOLERANCE_M for r in rows)
-    print(f"\n{airframe}: worst within {WORST_TOLERANCE:.0%} on {worst_ok}/{len(rows)}, "
-          f"RMS difference <= {RMS_TOLERANCE_M} m on {rms_ok}/{len(rows)}, both on {sum(r.ok for r in rows)}")
+    streams = shared_streams(args.data)
+    mean = [compare(s, airframe) for s in streams]
+    wander = [compare(s, airframe, wander_seeds=args.seeds) for s in streams]
+    print(fidelity_table(mean, wander))
+    print(f"\n{airframe}\n{summary('mean model', mean)}\n{summary(f'wandering ({args.seeds} seeds)', wander)}")
 
 
 if __name__ == "__main__":

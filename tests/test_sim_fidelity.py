@@ -4,8 +4,9 @@ tests/data/px4-sitl holds real PX4 SITL (SIH) flights: three shows flown by `fly
 vehicle's response to single moves. The issue's bar per stream is a worst error within 25 % of
 PX4's and error curves at most 0.3 m apart (RMS); `scripts/fidelity.py` prints the table. PX4's
 own hover wander (0.2-1 m off a still setpoint, from SIH's simulated GPS and the estimator)
-is noise a deterministic model cannot follow, so the RMS bar holds on part of the streams only:
-the counts below keep what the calibration reached, and the README says which fail.
+is noise the mean model cannot follow, so the RMS bar holds on part of the streams only; the
+fake that wanders as PX4 does predicts PX4's error curves better, on average over seeds. The
+counts below keep what the calibration reached, and the README says which streams fail.
 """
 
 from pathlib import Path
@@ -34,6 +35,15 @@ def test_the_calibrated_fake_tracks_like_px4(streams):
         assert r.rms_diff_m <= 0.65, r
     assert sum(abs(r.worst_ratio - 1) <= WORST_TOLERANCE for r in rows) >= 38
     assert sum(r.rms_diff_m <= RMS_TOLERANCE_M for r in rows) >= 22
+
+
+def test_the_wandering_fake_predicts_px4s_error_curves_better(streams):
+    rows = [compare(s, wander_seeds=6) for s in streams]
+    for r in rows:
+        assert 0.65 <= r.worst_ratio <= 1.4, r
+        assert r.rms_diff_m <= 0.6, r
+    assert sum(r.ok for r in rows) >= 28
+    assert sum(r.rms_diff_m <= RMS_TOLERANCE_M for r in rows) >= 31
 
 
 def test_an_ideal_vehicle_fails_the_comparison(streams):
