@@ -48,12 +48,10 @@ def test_flies_the_diamond_and_lands_everyone(flown):
         assert last_value(rec, "landed", sid) == "ON_GROUND"
     assert rec.end["summary"]["landed"] == [1, 2, 3, 4, 5] and rec.end["summary"]["unaccounted"] == []
     assert min_separation_flown(rec) > 1.5  # the plan keeps 2 m; tracking errors eat a little of it
-    # PX4 lands each one from a settled low hover over its home, and it touches down there (the fake
-    # wanders off a still setpoint as PX4 SITL does, 0.34 m on average, and its landings drift)
+    # PX4 lands each one from a settled low hover over its home, and it touches down there
     assert {e["sysid"] for e in rec.events_of("settled") if e["detail"]["settled"]} == {1, 2, 3, 4, 5}
     landed_at = touchdowns(rec)
-    assert sorted(landed_at) == [1, 2, 3, 4, 5], landed_at
-    assert max(landed_at.values()) < 1.0 and sum(landed_at.values()) / 5 < 0.5, landed_at
+    assert sorted(landed_at) == [1, 2, 3, 4, 5] and max(landed_at.values()) < 0.5, landed_at
     assert "bundled:shape-clip" in result.stderr
     assert (rec.path.parent / "plan.json").is_file() and (rec.path.parent / "skybrush.zip").is_file()
 
