@@ -24,14 +24,21 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync, TelemetryError
 from clipswarm_gcs.mission.record import MissionWriter
 
 
+RESEND_UNANSWERED = 2
+"""A mode command (land, hold, return) that goes unanswered is sent again this many times. On a
+lossy link all of MAVSDK's own tries go missing now and then (20 % loss each way: about 5 % of
+commands), and asking again for a mode the vehicle may already be in does no harm."""
+
+
 class CommandFailed(Exception):
     """A vehicle refused a command or did not answer it."""
 
-    def __init__(self, sysid: int, command: str, result: str) -> None:
+    def __init__(self, sysid: int, command: str, result: str, unanswered: bool = False) -> None:
         super().__init__(f"vehicle {sysid}: {command} failed ({result})")
         self.sysid = sysid
         self.command = command
         self.result = result
+        self.unanswered = unanswered
 
 
 @dataclass
@@ -255,16 +262,28 @@ class Vehicle:
         self.state.setpoint = ned
 
     # --- commands ---------------------------------------------------------------------
-    async def _command(self, name: str, call: Callable[[], Any], timeout_s: float | None = None) -> None:
+    async def _command(self, name: str, call: Callable[[], Any], timeout_s: float | None = None,
+                       resend: int = 0) -> None:
+        """Send one command; an unanswered one goes again up to `resend` times (see RESEND_UNANSWERED)."""
+        for attempt in range(resend + 1):
+            try:
+                await self._command_once(name, call, timeout_s)
+                return
+            except CommandFailed as err:
+                if attempt == resend or not err.unanswered:
+                    raise
+
+    async def _command_once(self, name: str, call: Callable[[], Any], timeout_s: float | None) -> None:
         timeout = timeout_s or self._command_timeout_s
         if self._record is not None:
             self._record.event("command", sysid=self.sysid, command=name)
         try:
             await asyncio.wait_for(call(), timeout)
         except (ActionError, OffboardError) as err:
-            raise CommandFailed(self.sysid, name, err.result.name) from None
+            result = err.result.name
+            raise CommandFailed(self.sysid, name, result, unanswered=result == "TIMEOUT") from None
         except asyncio.TimeoutError:
-            raise CommandFailed(self.sysid, name, f"no answer in {timeout:.0f} s") from None
+            raise CommandFailed(self.sysid, name, f"no answer in {timeout:.0f} s", unanswered=True) from None
 
     async def arm(self) -> None:
         await self._command("arm", self.action.arm)
@@ -282,10 +301,10 @@ class Vehicle:
         await self._command("offboard_start", self.offboard.start)
 
     async def hold(self) -> None:
-        await self._command("hold", self.action.hold)
+        await self._command("hold", self.action.hold, resend=RESEND_UNANSWERED)
 
     async def land(self) -> None:
-        await self._command("land", self.action.land)
+        await self._command("land", self.action.land, resend=RESEND_UNANSWERED)
 
     async def return_to_launch(self) -> None:
-        await self._command("return", self.action.return_to_launch)
+        await self._command("return", self.action.return_to_launch, resend=RESEND_UNANSWERED)
