@@ -2,8 +2,9 @@
 
 Each subcommand is one stage of text -> formation -> plan -> flight -> record,
 so that each can be run alone. User mistakes (`UserError`) become one line on
-stderr and exit code 2, and so do usage mistakes (unknown option or command,
-bad or missing value): click's usage message, its `--help` hint and exit code 2.
+stderr and exit code 2; usage mistakes (unknown option or command, bad or
+missing value) become click's error line, after the usage line and `--help`
+hint where click gives them, and exit code 2 too.
 """
 
 from __future__ import annotations
