@@ -168,9 +168,10 @@ class ShowGeometry(_Model):
     csv_fps: PositiveFloat = 4.0
 
 
-TRACKED_LIMITS = {"max_acceleration": 2.0, "max_jerk": 3.0}
+TRACKED_LIMITS = {"max_acceleration": 2.0, "max_jerk": 3.0, "max_speed_down": 1.5}
 """Where the PX4-calibrated fake tracks the show within 1 m for 4 % more show time than
-Skybrush's 4 m/s^2 and 5 m/s^3 (scripts/tune_tracking.py); the sitl fleet files use them."""
+Skybrush's 4 m/s^2 and 5 m/s^3 (scripts/tune_tracking.py), descending no faster than PX4 can
+(MPC_Z_VEL_MAX_DN, 1.5 m/s by default); the sitl fleet files use them."""
 
 
 class Limits(_Model):

@@ -36,7 +36,7 @@ limits:                 # Skybrush Studio's safety-check defaults, but accelerat
   tracking_allowance: 1.0 # m each may be off its setpoint: setpoints kept 3 + 2 x 1 = 5 m apart
   max_speed_xy: 10.0    # m/s
   max_speed_up: 2.0     # m/s
-  max_speed_down: 2.0   # m/s
+  max_speed_down: 1.5   # m/s: PX4 descends no faster (MPC_Z_VEL_MAX_DN)
   max_acceleration: 2.0 # m/s^2: with jerk 3, PX4 tracks within 1 m (scripts/tune_tracking.py)
   max_jerk: 3.0         # m/s^3 (planning only)
   min_altitude: 2.5     # m: below it, vertical motion only
