@@ -25,9 +25,10 @@ from clipswarm_gcs.mission.record import MissionWriter
 
 
 RESEND_UNANSWERED = 2
-"""A mode command (land, hold, return) that goes unanswered is sent again this many times. On a
-lossy link all of MAVSDK's own tries go missing now and then (20 % loss each way: about 5 % of
-commands), and asking again for a mode the vehicle may already be in does no harm."""
+"""A command that goes unanswered is sent again this many times. On a lossy link all of MAVSDK's
+own tries go missing now and then (20 % loss each way: about 5 % of commands, so a flight of five
+vehicles lost one in three), and every command sent here asks for a state (armed, a mode, a
+parameter value) that the vehicle may already be in: asking again does no harm."""
 
 
 class CommandFailed(Exception):
@@ -262,15 +263,14 @@ class Vehicle:
         self.state.setpoint = ned
 
     # --- commands ---------------------------------------------------------------------
-    async def _command(self, name: str, call: Callable[[], Any], timeout_s: float | None = None,
-                       resend: int = 0) -> None:
-        """Send one command; an unanswered one goes again up to `resend` times (see RESEND_UNANSWERED)."""
-        for attempt in range(resend + 1):
+    async def _command(self, name: str, call: Callable[[], Any], timeout_s: float | None = None) -> None:
+        """Send one command; an unanswered one goes again, up to RESEND_UNANSWERED times."""
+        for attempt in range(RESEND_UNANSWERED + 1):
             try:
                 await self._command_once(name, call, timeout_s)
                 return
             except CommandFailed as err:
-                if attempt == resend or not err.unanswered:
+                if attempt == RESEND_UNANSWERED or not err.unanswered:
                     raise
 
     async def _command_once(self, name: str, call: Callable[[], Any], timeout_s: float | None) -> None:
@@ -301,10 +301,10 @@ class Vehicle:
         await self._command("offboard_start", self.offboard.start)
 
     async def hold(self) -> None:
-        await self._command("hold", self.action.hold, resend=RESEND_UNANSWERED)
+        await self._command("hold", self.action.hold)
 
     async def land(self) -> None:
-        await self._command("land", self.action.land, resend=RESEND_UNANSWERED)
+        await self._command("land", self.action.land)
 
     async def return_to_launch(self) -> None:
-        await self._command("return", self.action.return_to_launch, resend=RESEND_UNANSWERED)
+        await self._command("return", self.action.return_to_launch)
