@@ -37,7 +37,8 @@ class Phase:
 
     name: takeoff, transit, approach (into a formation's layer), hold, leave (out to a layer),
     transition (between formations), return, descend (to a low hover over home), land (PX4's,
-    from that hover). `formation`: index of the formation flown to or held. `layers`: number of layers the move used (1: everyone on the straight line).
+    from that hover). `formation`: index of the formation flown to or held. `layers`: number of
+    layers the move used (1: everyone on the straight line).
     """
 
     name: str
@@ -107,33 +108,29 @@ class Plan:
 
     # --- states ---------------------------------------------------------------------------------
 
-    def _segments(self, times: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Per time: the Hermite segment's end samples p0, p1, scaled tangents m0, m1 and its u in [0, 1]."""
+    def _hermite(self, times: np.ndarray, with_acceleration: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Positions, velocities and (if asked) accelerations (S, N, 3) at `times`, from one lookup
+        of each time's Hermite segment. Held at the ends: no acceleration outside (0, duration)."""
         dt = 1.0 / self.sample_hz
-        t = np.clip(np.asarray(times, float), 0.0, self.duration)
-        if len(self.positions) == 1:
-            k, u = np.zeros(len(t), int), np.zeros(len(t))
-            return self.positions[k], self.positions[k], 0 * self.velocities[k], 0 * self.velocities[k], u[:, None, None]
-        k = np.minimum((t * self.sample_hz).astype(int), len(self.positions) - 2)
+        t_in = np.asarray(times, float)
+        t = np.clip(t_in, 0.0, self.duration)
+        k = np.minimum((t * self.sample_hz).astype(int), max(len(self.positions) - 2, 0))
+        k1 = np.minimum(k + 1, len(self.positions) - 1)
         u = (t - k * dt)[:, None, None] / dt
-        return self.positions[k], self.positions[k + 1], self.velocities[k] * dt, self.velocities[k + 1] * dt, u
-
-    def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Positions and velocities (S, N, 3), show frame, at `times` (S,) s; held at the ends."""
-        p0, p1, m0, m1, u = self._segments(times)
-        dt = 1.0 / self.sample_hz
+        p0, p1 = self.positions[k], self.positions[k1]
+        m0, m1 = self.velocities[k] * dt, self.velocities[k1] * dt
         u2, u3 = u * u, u * u * u
         pos = (2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * m0 + (-2 * u3 + 3 * u2) * p1 + (u3 - u2) * m1
         vel = ((6 * u2 - 6 * u) * p0 + (3 * u2 - 4 * u + 1) * m0 + (-6 * u2 + 6 * u) * p1 + (3 * u2 - 2 * u) * m1) / dt
-        return pos, vel
-
-    def accelerations(self, times: np.ndarray) -> np.ndarray:
-        """Accelerations (S, N, 3), show frame, at `times`: exact inside a constant-jerk piece (zero at the ends)."""
-        p0, p1, m0, m1, u = self._segments(times)
-        dt = 1.0 / self.sample_hz
+        if not with_acceleration:
+            return pos, vel, None
         acc = ((12 * u - 6) * p0 + (6 * u - 4) * m0 + (6 - 12 * u) * p1 + (6 * u - 2) * m1) / (dt * dt)
-        t = np.asarray(times, float)
-        return np.where(((t > 0.0) & (t < self.duration))[:, None, None], acc, 0.0)
+        return pos, vel, np.where(((t_in > 0.0) & (t_in < self.duration))[:, None, None], acc, 0.0)
+
+    def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities (S, N, 3), show frame, at `times` (S,) s; held at the ends."""
+        pos, vel, _ = self._hermite(times, with_acceleration=False)
+        return pos, vel
 
     def state_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities (N, 3) in the show frame at time `t` (s since the plan start)."""
@@ -141,9 +138,10 @@ class Plan:
         return pos[0], vel[0]
 
     def ned_at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Each vehicle's setpoint at `t` in its own PX4 local NED (origin: its home): (N, 3) m, m/s, m/s^2."""
-        pos, vel = self.state_at(t)
-        acc = self.accelerations(np.array([t]))[0]
+        """Each vehicle's setpoint at `t` in its own PX4 local NED (origin: its home): (N, 3) m, m/s, m/s^2.
+
+        The acceleration is exact inside a constant-jerk piece of the plan (ruckig's)."""
+        pos, vel, acc = (x[0] for x in self._hermite(np.array([t]), with_acceleration=True))
         return enu_to_ned(pos, self.homes), enu_to_ned_vector(vel), enu_to_ned_vector(acc)
 
     def ned_trajectory(self, vehicle: int) -> tuple[np.ndarray, np.ndarray]:
