@@ -14,7 +14,6 @@ then set against PX4's: worst error and the RMS difference of the two error curv
 
 from __future__ import annotations
 
-import gzip
 import json
 import random
 from collections.abc import Iterator
@@ -24,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from clipswarm_gcs.fleet.stream import PlanPath
-from clipswarm_gcs.mission.record import MissionRecord
+from clipswarm_gcs.mission.record import MissionRecord, read_maybe_gzipped
 from clipswarm_gcs.mission.replay import errors_along
 from clipswarm_gcs.planning.types import Plan
 from clipswarm_gcs.sim.dynamics import GRAVITY, NAN, Airframe, ControlParams, DelayLine, Multicopter, Target
@@ -105,8 +104,8 @@ def compare(stream: Stream, airframe: Airframe = Airframe(), params: ControlPara
     ref_sp = np.column_stack([stream.setpoints[:, :1], stream.reference])
     px4_err, inside = errors_along(ref_sp, stream.telemetry[:, :4])
     rngs = [random.Random(seed) for seed in range(wander_seeds)] or [None]
-    curves = [errors_along(ref_sp, np.column_stack([stream.telemetry[:, 0], fly_stream(stream, airframe, params, rng=rng)]))[0][inside]
-              for rng in rngs]
+    flown = [fly_stream(stream, airframe, params, rng=rng) for rng in rngs]
+    curves = [errors_along(ref_sp, np.column_stack([stream.telemetry[:, 0], f]))[0][inside] for f in flown]
     px4_err = px4_err[inside]
     fake_err = np.mean(curves, axis=0)
     rms = float(np.sqrt(np.mean((px4_err - fake_err) ** 2)))
@@ -126,8 +125,7 @@ def _sent_parts(run: str) -> tuple[bool, bool]:
 def response_streams(path: Path) -> list[Stream]:
     """The runs of a `response.jsonl` file, in file order."""
     runs: dict[str, list[dict]] = {}
-    text = gzip.decompress(path.read_bytes()).decode() if path.suffix == ".gz" else path.read_text()
-    for line in text.splitlines():
+    for line in read_maybe_gzipped(path).decode().splitlines():
         row = json.loads(line)
         runs.setdefault(row["run"], []).append(row)
     out = []

@@ -276,7 +276,7 @@ class MissionRecord:
     def load(cls, path: str | Path) -> "MissionRecord":
         """Read a record (its file, or the folder holding `record.jsonl`); a cut-off last line is dropped."""
         path = resolve_record(path)
-        raw = gzip.decompress(path.read_bytes()) if path.suffix == ".gz" else path.read_bytes()
+        raw = read_maybe_gzipped(path)
         text_lines = raw.split(b"\n")
         truncated = False
         if text_lines and text_lines[-1] == b"":
@@ -326,6 +326,12 @@ class MissionRecord:
         return cls(path=path, header=objs[0], fleet=fleet, plan=plan, setpoints=setpoints,
                    telemetry={f: dict(v) for f, v in telemetry.items()}, events=events, end=end,
                    truncated=truncated, lines=len(objs), notes=notes)
+
+
+def read_maybe_gzipped(path: Path) -> bytes:
+    """A file's bytes, decompressed when its name ends in .gz (archived records and data)."""
+    raw = path.read_bytes()
+    return gzip.decompress(raw) if path.suffix == ".gz" else raw
 
 
 def resolve_record(path: str | Path) -> Path:
