@@ -33,7 +33,11 @@ _PRECISION = typer.Option("auto", help="Scorer precision: fp32, bf16 (autocast: 
                                        "AMX or AVX512-BF16, slower where it must emulate it) or auto (bf16 "
                                        "where native).")
 _DEVICE = typer.Option(None, help="cpu or cuda (default: cuda when present).")
-_METHOD = typer.Option("paper", help="Search method: paper (CLIPSwarm's Algorithm 1).")
+_METHOD = typer.Option("race", help="Search method: race (the lineages of the best first formations race, the "
+                                     "worse half dropped every 12 iterations; 8,000 evaluations) or paper "
+                                     "(CLIPSwarm's Algorithm 1 as published; 80,000).")
+_BUDGET = typer.Option(None, help="Evaluations the search may spend (race: 8000; paper: population x iterations, "
+                                  "80000). A larger budget continues the same search.")
 _WARM_START = typer.Option("extended", help="First population: paper (the five predefined shapes and plain "
                                             "random modifications), extended (also turned, stretched and "
                                             "dented ones) or none (uniform formations only).")
@@ -53,7 +57,8 @@ _VIEW_PORT = typer.Option(DEFAULT_PORT, help="With --view: port of the page (0: 
 def formation(
     prompt: str = typer.Argument(..., help="What the swarm should draw, e.g. \"a diamond\"."),
     robots: Optional[int] = typer.Option(None, help="m, robots in the formation (Table 1: 70)."),
-    iterations: Optional[int] = typer.Option(None, help="Iterations of the search (paper: 50)."),
+    budget: Optional[int] = _BUDGET,
+    iterations: Optional[int] = typer.Option(None, help="--method paper: iterations of the search (50)."),
     seed: int = typer.Option(0, help="Seed of the search's random generator: same seed, same result."),
     out: Path = typer.Option(Path("runs/formation"), help="Folder for formation.json and the figures."),
     clip: Optional[str] = typer.Option(
@@ -65,20 +70,22 @@ def formation(
     method: str = _METHOD,
     contour: Optional[str] = typer.Option(None, help="hull (the paper, default) or alpha (concave shapes)."),
     batch_size: Optional[int] = typer.Option(None, help="Drawings per scorer call (64)."),
-    population: Optional[int] = typer.Option(None, help="n, formations per iteration (Table 1: 1600)."),
-    best: Optional[int] = typer.Option(None, help="b, best formations kept (Table 1: 40)."),
-    sampled: Optional[int] = typer.Option(None, help="k, formations drawn in proportion to score (250)."),
-    interior: Optional[int] = typer.Option(None, help="h, interior-move variants per best one (5)."),
-    random: Optional[int] = typer.Option(None, help="r, new random formations per iteration (230)."),
-    lim: Optional[float] = typer.Option(None, help="Largest move per coordinate, in canvas units of 100 (2)."),
+    population: Optional[int] = typer.Option(None, help="--method paper: n, formations per iteration (Table 1: 1600)."),
+    best: Optional[int] = typer.Option(None, help="--method paper: b, best formations kept (Table 1: 40)."),
+    sampled: Optional[int] = typer.Option(None, help="--method paper: k, formations drawn in proportion to score "
+                                                     "(250)."),
+    interior: Optional[int] = typer.Option(None, help="--method paper: h, interior-move variants per best one (5)."),
+    random: Optional[int] = typer.Option(None, help="--method paper: r, new random formations per iteration (230)."),
+    lim: Optional[float] = typer.Option(None, help="--method paper: largest move per coordinate, in canvas units of "
+                                                   "100 (2)."),
     warm_start: str = _WARM_START,
     layout: str = _LAYOUT,
     drawing: str = _DRAWING,
 ) -> None:
-    """Search for the formation whose drawing best matches PROMPT (CLIPSwarm, Algorithm 1)."""
+    """Search for the formation whose drawing best matches PROMPT (CLIPSwarm)."""
     from rich.console import Console
 
-    from clipswarm_gcs.formation.figures import snapshot_iterations, write_figures
+    from clipswarm_gcs.formation.figures import is_snapshot, write_figures
     from clipswarm_gcs.formation.find import find_formations
 
     if out.exists() and not out.is_dir():
@@ -86,12 +93,12 @@ def formation(
     snapshots = {}
 
     def snapshot(step) -> None:
-        if step.iteration in snapshot_iterations(step.iterations):
+        if is_snapshot(step):
             snapshots[step.iteration] = step.best_positions
 
     [result] = find_formations([prompt], Console(stderr=True), clip=clip, precision=precision, device=device,
                                seed=seed, on_iteration=snapshot, population=population, robots=robots,
-                               iterations=iterations, best=best, sampled=sampled, interior=interior, random=random,
+                               budget=budget, iterations=iterations, best=best, sampled=sampled, interior=interior, random=random,
                                lim=lim, contour=contour, batch_size=batch_size, method=method,
                                warm_start=warm_start, layout=layout, drawing=drawing)
     path = result.save(out / "formation.json")
@@ -226,7 +233,8 @@ def plan(
     clip: Optional[str] = typer.Option(None, help="Scorer for the search (see `formation --help`)."),
     precision: str = _PRECISION,
     device: Optional[str] = _DEVICE,
-    iterations: Optional[int] = typer.Option(None, help="Iterations of the search (paper: 50)."),
+    budget: Optional[int] = _BUDGET,
+    iterations: Optional[int] = typer.Option(None, help="--method paper: iterations of the search (50)."),
     seed: int = typer.Option(0, help="Seed of the search."),
     method: str = _METHOD,
     warm_start: str = _WARM_START,
@@ -253,8 +261,8 @@ def plan(
 
         shapes = find_formations(prompts, Console(stderr=True), clip=clip, precision=precision, device=device,
                                  seed=seed, vehicles=len(config.vehicles), fleet_name=str(fleet or "the built-in fleet"),
-                                 spacing=required_spacing(config.show, config.limits), iterations=iterations,
-                                 method=method, warm_start=warm_start, layout=layout, drawing=drawing)
+                                 spacing=required_spacing(config.show, config.limits), budget=budget,
+                                 iterations=iterations, method=method, warm_start=warm_start, layout=layout, drawing=drawing)
         for k, shape in enumerate(shapes):
             shape.save(out / f"formation-{k + 1}.json")
     result = plan_show(config, shapes, options)
@@ -307,8 +315,9 @@ def fly(
     layout: str = _LAYOUT,
     drawing: str = _DRAWING,
     robots: Optional[int] = typer.Option(None, help="Robots in each formation [every vehicle of the fleet]."),
-    iterations: Optional[int] = typer.Option(None, help="Iterations of the search [50]."),
-    population: Optional[int] = typer.Option(None, help="Formations per iteration [1600]."),
+    budget: Optional[int] = _BUDGET,
+    iterations: Optional[int] = typer.Option(None, help="--method paper: iterations of the search [50]."),
+    population: Optional[int] = typer.Option(None, help="--method paper: formations per iteration [1600]."),
     seed: int = typer.Option(0, help="Seed of the search."),
     missions: Path = typer.Option(Path("missions"), help="Folder for the mission record (one sub-folder per run)."),
     policy: str = typer.Option("default", help=_POLICY_HELP),
@@ -334,7 +343,8 @@ def fly(
     options = _flight_options(policy, rate, max_deviation, link_timeout, connect_timeout, preflight_timeout,
                               min_battery)
     search = dict(clip=clip, precision=precision, device=device, seed=seed, method=method, warm_start=warm_start,
-                  layout=layout, drawing=drawing, robots=robots, iterations=iterations, population=population)
+                  layout=layout, drawing=drawing, robots=robots, budget=budget, iterations=iterations,
+                  population=population)
     result = fly_show(prompts or [], fleet, formation_paths=formation or [], search=search, missions=missions,
                       options=options, dry_run=dry_run, live=live, console=Console(stderr=True),
                       view=(view_host, view_port) if view else None)

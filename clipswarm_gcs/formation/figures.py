@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from clipswarm_gcs.formation.render import Drawer
+from clipswarm_gcs.formation.search import Iteration
 from clipswarm_gcs.formation.types import Formation
 
 PAPER_ITERATIONS = (1, 6, 15)
@@ -19,9 +20,9 @@ PAPER_ITERATIONS = (1, 6, 15)
 FIGURE_PX = 448
 
 
-def snapshot_iterations(iterations: int) -> tuple[int, ...]:
-    """The iterations whose B goes into a figure: the paper's ones that the run reaches, and the last."""
-    return tuple(sorted({i for i in PAPER_ITERATIONS if i <= iterations} | {iterations}))
+def is_snapshot(step: Iteration) -> bool:
+    """Whether an iteration's best goes into a figure: the paper's iterations, and the last."""
+    return step.iteration in PAPER_ITERATIONS or step.last
 
 
 def write_figures(out: Path, formation: Formation, snapshots: dict[int, np.ndarray]) -> list[Path]:

@@ -3,8 +3,10 @@
 It does, the same way for all three, what a search needs before it starts and
 what it shows while it runs: every prompt and setting is checked and the robots
 are checked against the vehicles (where a fleet is known) before any model is
-loaded, the scorer is made with the precision and device asked for, and each
-search shows one progress bar (iteration, best score, evaluations per second).
+loaded (Algorithm 1's settings given to another method are refused: they would
+be ignored), the scorer is made with the precision and device asked for, and
+each search shows one progress bar (evaluations spent of the budget, the best
+score so far, evaluations per second, time left).
 The scorer's resolved precision and device go into each formation's params,
 beside the search method and warm start, and each formation gets its light colour
 from the same scorer once its search is done (`colour.choose_colour`: at most one
@@ -27,7 +29,7 @@ from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.colour import choose_colour
 from clipswarm_gcs.formation.layout import KEEP_TOLERANCE, LayoutChoice, check_layout, choose_layout, search_spacing
 from clipswarm_gcs.formation.scorers import Scorer, make_scorer
-from clipswarm_gcs.formation.search import Iteration, SearchParams, check_prompt, search
+from clipswarm_gcs.formation.search import Iteration, SearchParams, check_prompt, search, search_budget
 from clipswarm_gcs.formation.types import Formation
 
 
@@ -49,6 +51,7 @@ def find_formations(prompts: Sequence[str], console: Console, *, clip: str | Non
     check_layout(layout)
     given = {k: v for k, v in settings.items() if v is not None}
     params = SearchParams.scaled(**{"robots": vehicles, **given, "spacing": spacing})
+    check_method_settings(params.method, given)
     if vehicles is not None and params.robots > vehicles:
         raise UserError(f"--robots {params.robots} is more than the {vehicles} vehicles of {fleet_name}; "
                         f"ask for at most {vehicles} robots or use a larger fleet")
@@ -70,6 +73,20 @@ def find_formations(prompts: Sequence[str], console: Console, *, clip: str | Non
     return found
 
 
+PAPER_SETTINGS = ("population", "iterations", "best", "sampled", "interior", "random", "lim")
+"""The `SearchParams` fields that only `--method paper` reads (Table 1's n, it, b, k, h, r, lim)."""
+
+
+def check_method_settings(method: str, given: dict[str, Any]) -> None:
+    """Algorithm 1's settings given to another method would be ignored: one line saying so, before any model loads."""
+    ignored = [name for name in PAPER_SETTINGS if name in given]
+    if method != "paper" and ignored:
+        flags = ", ".join(f"--{name}" for name in ignored)
+        raise UserError(f"{flags} {'is a setting' if len(ignored) == 1 else 'are settings'} of --method paper, "
+                        f"not of --method {method}; drop {'it' if len(ignored) == 1 else 'them'}, set the "
+                        f"evaluations with --budget, or add --method paper")
+
+
 def layout_line(choice: LayoutChoice) -> str:
     """One line: which layout was kept, on what scores, or why the robots could not be re-placed."""
     if choice.layout_score is None:
@@ -83,17 +100,19 @@ def layout_line(choice: LayoutChoice) -> str:
 def search_live(prompt: str, scorer: Scorer, params: SearchParams, seed: int, console: Console,
                 on_iteration: Callable[[Iteration], None] | None = None) -> Formation:
     """`search` with a progress bar on `console`; `on_iteration` sees every iteration too."""
-    columns = (TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("it {task.completed}/{task.total}"),
-               TextColumn("best {task.fields[best]:.4f}"), TextColumn("{task.fields[rate]:.0f} evals/s"),
-               TimeElapsedColumn(), TimeRemainingColumn())
+    columns = (TextColumn("[bold]{task.description}"), BarColumn(),
+               TextColumn("{task.completed:,.0f}/{task.total:,.0f} evals"), TextColumn("best {task.fields[best]:.4f}"),
+               TextColumn("{task.fields[rate]:.0f} evals/s"), TimeElapsedColumn(), TextColumn("left"),
+               TimeRemainingColumn())
     bar = Progress(*columns, console=console, transient=False)
-    task = bar.add_task(prompt, total=params.iterations, best=float("nan"), rate=0.0)
+    task = bar.add_task(prompt, total=search_budget(params), best=float("nan"), rate=0.0)
 
     def report(step: Iteration) -> None:
         bar.start()  # on the first report, so that a prompt the scorer rejects leaves no bar behind
         if on_iteration is not None:
             on_iteration(step)
-        bar.update(task, completed=step.iteration, best=step.best_score, rate=step.evals_per_second)
+        bar.update(task, total=step.budget, completed=step.evaluations, best=step.best_so_far,
+                   rate=step.evals_per_second)
 
     try:
         return search(prompt, scorer, params, seed, progress=report)

@@ -1,10 +1,11 @@
 """CLIPSwarm's search (Algorithm 1 of the paper): a Monte-Carlo, particle-filter-like search from a prompt to a formation.
 
-The loop is shared by every search method: it draws the first population
-(step 1, `start.initial_population`, with the `--warm-start` asked for), draws
-and scores each population (steps 3-4), keeps the best formation B any
-iteration found (step 5) and hands the scored population to the method
-(`methods`, `--method`), which breeds the next one (steps 6-11 for "paper").
+The loop is shared by every search method (`methods`, `--method`): it scores
+the method's first population (step 1), then draws and scores each population
+(steps 3-4), keeps the best formation B any population held (step 5) and hands
+the scored population to the method, which says what to score next (steps
+6-11 for "paper"), until the evaluation budget is spent (`--budget`; by
+default the method's own: the paper's is n x iterations).
 
 The canvas is the fixed square [0, CANVAS]^2 = [0, 100]^2 in canvas units
 (`types.CANVAS`): random formations are uniform over it and every move is
@@ -25,16 +26,18 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.formation.methods import check_method, make_method
+from clipswarm_gcs.formation.methods import SearchMethod, check_method, make_method
 from clipswarm_gcs.formation.render import CONTOURS, DRAWINGS, ContourKind, Drawer, DrawingKind
 from clipswarm_gcs.formation.scorers import Scorer
-from clipswarm_gcs.formation.start import WARM_STARTS, WarmStart, initial_population
+from clipswarm_gcs.formation.start import WARM_STARTS, WarmStart
 from clipswarm_gcs.formation.types import CANVAS, Formation
 
 
 @dataclass(frozen=True)
 class SearchParams:
-    """Algorithm 1's parameters; defaults are the paper's Table 1 (and its 50 iterations)."""
+    """A search's settings. Robots, contour, drawing, warm start, batch size, spacing and budget are every
+    method's; population, iterations, best, sampled, interior, random and lim are Algorithm 1's (`--method
+    paper`), and default to the paper's Table 1 (and its 50 iterations)."""
 
     robots: int = 70  # m
     iterations: int = 50  # it
@@ -47,9 +50,10 @@ class SearchParams:
     contour: ContourKind = "hull"  # "hull" (the paper) | "alpha" (arXiv 2403.13467)
     drawing: DrawingKind = "contour"  # what the scorer sees: "contour" (the paper) | "lights" (render.py)
     warm_start: WarmStart = "extended"  # seed iteration 1 with: "paper" | "extended" | "none" (start.py)
-    method: str = "paper"  # how each population breeds the next (methods/)
+    method: str = "race"  # what each population is and how it breeds the next (methods/): "race" | "paper"
     batch_size: int = 64  # drawings per scorer call
     spacing: float = 0.0  # closest two robots may be, as a fraction of the formation's span (0: any)
+    budget: int | None = None  # evaluations the search spends; None: the method's own (paper: n x iterations)
 
     def __post_init__(self) -> None:
         checks = [
@@ -62,6 +66,7 @@ class SearchParams:
             (self.contour in CONTOURS, f"contour must be one of {', '.join(CONTOURS)}, got {self.contour!r}"),
             (self.drawing in DRAWINGS, f"drawing must be one of {', '.join(DRAWINGS)}, got {self.drawing!r}"),
             (self.batch_size >= 1, f"batch size must be at least 1, got {self.batch_size}"),
+            (self.budget is None or self.budget >= 1, f"budget must be at least 1 evaluation, got {self.budget}"),
             (0 <= self.spacing < 1, f"spacing must be a fraction of the span in [0, 1), got {self.spacing}"),
             (self.warm_start in WARM_STARTS,
              f"warm start must be one of {', '.join(WARM_STARTS)}, got {self.warm_start!r}"),
@@ -100,14 +105,19 @@ class SearchParams:
 
 @dataclass(frozen=True)
 class Iteration:
-    """What one iteration found, handed to the progress callback."""
+    """What one iteration (one scored population) found, handed to the progress callback."""
 
     iteration: int  # 1-based
-    iterations: int
-    best_score: float  # B's score in this iteration
-    best_positions: np.ndarray  # B, (m, 2) canvas units, a copy
+    best_score: float  # the best score in this iteration's population
+    best_positions: np.ndarray  # that formation, (m, 2) canvas units, a copy
+    best_so_far: float  # B's score: the best of every iteration so far
     evaluations: int  # drawings scored so far
+    budget: int  # drawings the search scores in all
     seconds: float  # since the first drawing
+
+    @property
+    def last(self) -> bool:
+        return self.evaluations >= self.budget
 
     @property
     def evals_per_second(self) -> float:
@@ -193,25 +203,35 @@ def check_prompt(prompt: str) -> None:
         raise UserError("the prompt is empty; describe a shape, e.g. \"a diamond\"")
 
 
+def search_budget(params: SearchParams, method: SearchMethod | None = None) -> int:
+    """The evaluations a search with `params` spends: `params.budget`, or its method's own."""
+    if params.budget is not None:
+        return params.budget
+    return (method or make_method(params.method)).budget(params)
+
+
 def search(prompt: str, scorer: Scorer, params: SearchParams = SearchParams(), seed: int = 0,
            progress: Callable[[Iteration], None] | None = None) -> Formation:
     """Run the search with `params.method` and return the best formation any iteration found.
 
     The prompt is embedded once (`scorer.set_prompt`); `progress` is called
-    after every iteration with its B and score, which also go to `history`.
+    after every iteration with its best formation and score, which also go to
+    `history`. The last population is cut to what the budget has left.
     """
     check_prompt(prompt)
     method = make_method(params.method)
+    budget = search_budget(params, method)
     scorer.set_prompt(prompt)
     rng = np.random.default_rng(seed)
     evaluate = _Evaluator(scorer, params.contour, params.drawing, params.batch_size)
     geometry = Drawer(scorer.image_size, params.contour)
-    population = spread(initial_population(rng, params.population, params.robots, params.warm_start), params.spacing)
+    population = spread(method.first_population(rng, params), params.spacing)
     history: list[float] = []
     best_score, best_positions = -np.inf, population[0]
     evaluations, start = 0, perf_counter()
     try:
-        for it in range(1, params.iterations + 1):
+        while True:
+            population = population[: budget - evaluations]
             scores, on_contour = evaluate(population)
             evaluations += len(population)
             top = int(np.argmax(scores))
@@ -220,11 +240,13 @@ def search(prompt: str, scorer: Scorer, params: SearchParams = SearchParams(), s
             if score > best_score:
                 best_score, best_positions = score, population[top].copy()
             if progress is not None:
-                progress(Iteration(it, params.iterations, score, population[top].copy(), evaluations,
+                progress(Iteration(len(history), score, population[top].copy(), best_score, evaluations, budget,
                                    perf_counter() - start))
-            if it < params.iterations:
-                population = method.next_population(rng, params, population, scores, on_contour, geometry)
+            if evaluations >= budget:
+                break
+            population = method.next_population(rng, params, population, scores, on_contour, geometry)
     finally:
         evaluate.close()
     return Formation(positions=best_positions, prompt=prompt, score=best_score, contour=params.contour,
-                     scorer=scorer.id, seed=seed, params=asdict(params), history=history)
+                     scorer=scorer.id, seed=seed, params={**asdict(params), "budget": budget,
+                                                          "evaluations": evaluations}, history=history)

@@ -1,11 +1,14 @@
 """Search methods (`--method`): how the search turns one scored population into the next.
 
-The search loop (`search.search`) is shared: it draws the first population
-(`start.py`: uniform formations and the warm start), draws and scores every
-population, keeps the best formation found and reports progress. A method only
-breeds: anything with a `name` and a `next_population` plugs in. Each method
-is one module here and one name in `METHODS`; `make_method` imports it only
-when asked for, so that an unknown name fails before any model is loaded.
+The search loop (`search.search`) is shared: it draws and scores every
+population, keeps the best formation found, spends the evaluation budget and
+reports progress. A method says what to score: its first population (from
+`start.py`'s uniform formations and warm start), how each scored population
+breeds the next, and how many evaluations it spends when the user sets no
+budget. Each method is one module here and one name in `METHODS`, whose
+`METHOD` is its class; `make_method` imports it only when asked for, so that an
+unknown name fails before any model is loaded, and makes a fresh one for every
+search, so that a method may remember what it has seen.
 """
 
 from __future__ import annotations
@@ -21,16 +24,23 @@ if TYPE_CHECKING:
     from clipswarm_gcs.formation.render import Drawer
     from clipswarm_gcs.formation.search import SearchParams
 
-METHODS: dict[str, str] = {"paper": "clipswarm_gcs.formation.methods.paper"}
+METHODS: dict[str, str] = {"paper": "clipswarm_gcs.formation.methods.paper",
+                         "race": "clipswarm_gcs.formation.methods.race"}
 """Every search method by its `--method` name, and the module whose `METHOD` it is."""
 
 
 @runtime_checkable
 class SearchMethod(Protocol):
-    """Breeds the next population from the scored current one."""
+    """Says which formations a search scores: the first population, then each next one from the scored last."""
 
     name: str
     """Its `--method` name, as recorded in formation.json's params."""
+
+    def budget(self, params: "SearchParams") -> int:
+        """Evaluations a search spends when `params.budget` is None."""
+
+    def first_population(self, rng: np.random.Generator, params: "SearchParams") -> np.ndarray:
+        """Step 1: the (n, m, 2) formations scored first, all randomness from `rng`."""
 
     def next_population(self, rng: np.random.Generator, params: "SearchParams", population: np.ndarray,
                         scores: np.ndarray, on_contour: np.ndarray, drawer: "Drawer") -> np.ndarray:
@@ -46,6 +56,6 @@ def check_method(name: str) -> None:
 
 
 def make_method(name: str) -> SearchMethod:
-    """The search method `--method NAME` names."""
+    """A fresh search method of the kind `--method NAME` names."""
     check_method(name)
-    return import_module(METHODS[name]).METHOD
+    return import_module(METHODS[name]).METHOD()

@@ -20,7 +20,7 @@ import numpy as np
 
 from clipswarm_gcs.formation.render import Drawer, region_outline
 from clipswarm_gcs.formation.search import SearchParams, spread
-from clipswarm_gcs.formation.start import random_formations
+from clipswarm_gcs.formation.start import initial_population, random_formations
 from clipswarm_gcs.formation.types import CANVAS
 
 
@@ -102,9 +102,16 @@ def next_parts(rng: np.random.Generator, params: SearchParams, population: np.nd
 
 
 class Paper:
-    """Algorithm 1's steps 5-11 (`next_parts`), BF being the `best` highest-scoring formations."""
+    """Algorithm 1: `iterations` populations of n, the first from step 1, each next by steps 5-11 (`next_parts`),
+    BF being the `best` highest-scoring formations."""
 
     name = "paper"
+
+    def budget(self, params: SearchParams) -> int:
+        return params.population * params.iterations
+
+    def first_population(self, rng: np.random.Generator, params: SearchParams) -> np.ndarray:
+        return initial_population(rng, params.population, params.robots, params.warm_start)
 
     def next_population(self, rng: np.random.Generator, params: SearchParams, population: np.ndarray,
                         scores: np.ndarray, on_contour: np.ndarray, drawer: Drawer) -> np.ndarray:
@@ -112,4 +119,4 @@ class Paper:
         return np.concatenate(list(next_parts(rng, params, population, scores, on_contour, top, drawer).values()))
 
 
-METHOD = Paper()
+METHOD = Paper
