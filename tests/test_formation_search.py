@@ -187,6 +187,33 @@ def test_spread_keeps_robots_apart_and_is_deterministic():
     assert formations.min() >= 0 and formations.max() <= CANVAS
 
 
+def _spread_batch() -> np.ndarray:
+    rng = np.random.default_rng(11)
+    formations = rng.uniform(0, CANVAS, (60, 30, 2))
+    formations[::3, 1] = formations[::3, 0]  # coincident robots
+    formations[1::3] = np.clip(formations[1::3] * 1.4 - 20, 0, CANVAS)  # robots along the canvas edges
+    formations[2::6] = 50 + (formations[2::6] - 50) * 0.02  # a tight cluster
+    return formations
+
+
+@pytest.mark.parametrize("spacing, total, weighted, squares, moved", [
+    (0.03, 177130.0484903906, 709540.6757046364, 11712711.0975063, 55),
+    (0.12, 176981.69826546247, 709658.4941545861, 11663032.26665961, 60),
+])
+def test_spread_pushes_as_the_loop_over_formations_did(spacing, total, weighted, squares, moved):
+    """Sums recorded from the k-d tree loop over formations that the batched sweep replaced (57e5bfb):
+    the same pushes, tie directions, per-formation stopping and clipping, to rounding."""
+    before = _spread_batch()
+    after = spread(before.copy(), spacing)
+    weights = np.arange(after.size).reshape(after.shape) % 7 + 1
+    assert float(after.sum()) == pytest.approx(total, rel=1e-12)
+    assert float((after * weights).sum()) == pytest.approx(weighted, rel=1e-12)
+    assert float((after**2).sum()) == pytest.approx(squares, rel=1e-12)
+    assert (after != before).any(axis=(1, 2)).sum() == moved
+    untouched = ~(after != before).any(axis=(1, 2))
+    assert (_spacing(before[untouched]) >= spacing).all()  # a formation with no close pair is left as it was
+
+
 def test_search_with_spacing_returns_a_spaced_formation():
     params = replace(QUARTER, robots=8, iterations=4, spacing=0.12)
     found = search("a square", IouScorer(), params, seed=1)

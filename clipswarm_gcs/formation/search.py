@@ -22,7 +22,6 @@ from typing import Any
 from time import perf_counter
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.methods import check_method, make_method
@@ -114,6 +113,10 @@ class Iteration:
         return self.evaluations / self.seconds if self.seconds > 0 else 0.0
 
 
+AXIS = np.array([np.cos(0.3), np.sin(0.3)])
+"""`spread`'s sweep axis: slanted, so that robots along a canvas edge do not tie along it."""
+
+
 def spread(formations: np.ndarray, spacing: float, rounds: int = 30) -> np.ndarray:
     """Push apart, in place, robots closer than `spacing` x their formation's span.
 
@@ -123,30 +126,65 @@ def spread(formations: np.ndarray, spacing: float, rounds: int = 30) -> np.ndarr
     Algorithm 1; spacing 0 is the paper). Each round moves both robots of a
     too-close pair apart by half the shortfall (and 1 % more, so that pushes
     settle); coincident robots separate along a fixed direction, so the result
-    stays deterministic. Close pairs come from a k-d tree per formation: few
-    robots are ever close, so this costs far less than all m^2 pairs.
+    stays deterministic. A formation stops at its first round with no close
+    pair.
+
+    It runs after every breeding step, so a round is a few numpy expressions
+    over all the formations still moving, not a loop over formations (a k-d
+    tree each cost seconds a population of 1,600 x 70). With each formation's
+    robots sorted along a slanted axis, a close pair is at most the gap apart
+    along it, so the sweep compares each robot with the next `step` along the
+    axis for step = 1, 2, ... up to the farthest that any of its robots can
+    reach within the gap; formations sorted by that reach, each step is a
+    slice. The axis is slanted because robots clipped to a canvas edge share an
+    x or a y, and sorted along x or y all of them would be within reach.
     """
-    m = formations.shape[1]
+    n, m, _ = formations.shape
     if spacing <= 0 or m < 2:
         return formations
     tie = np.stack([np.cos(np.arange(m)), np.sin(np.arange(m))], axis=1)  # direction for coincident robots
-    for f in formations:
-        for _ in range(rounds):
-            gap = spacing * float(np.ptp(f, axis=0).max())
-            pairs = cKDTree(f).query_pairs(gap, output_type="ndarray")
-            i, j = pairs[:, 0], pairs[:, 1]
-            diff = f[i] - f[j]
-            dist = np.linalg.norm(diff, axis=1)
-            close = dist < gap
-            if not close.any():
-                break
-            i, j, diff, dist = i[close], j[close], diff[close], dist[close]
-            unit = np.where((dist > 1e-12)[:, None], diff / np.maximum(dist, 1e-12)[:, None], tie[i] - tie[j])
-            push = 0.5 * ((gap - dist) + 0.01 * gap)[:, None] * unit
-            delta = np.zeros_like(f)
-            np.add.at(delta, i, push)
-            np.add.at(delta, j, -push)
-            np.clip(f + delta, 0.0, CANVAS, out=f)
+    active = np.arange(n)
+    for _ in range(rounds):
+        a = len(active)
+        f = formations[active]  # (a, m, 2)
+        order = np.argsort(f @ AXIS, axis=1)
+        x, y = (np.take_along_axis(f[..., c], order, axis=1) for c in range(2))  # robots in order along the axis
+        gap = spacing * np.maximum(np.ptp(x, axis=1), np.ptp(y, axis=1))  # (a,)
+        along = x * AXIS[0] + y * AXIS[1]  # |along_i - along_j| <= |f_i - f_j|
+        # steps each formation needs: how many robots after each lie within the gap along the axis (a bound:
+        # the rows are offset into one sorted array, so a relative and an absolute slack cover the rounding)
+        base = np.arange(a)[:, None] * (2 * np.abs(along).max() + 1)
+        flat = (along + base).ravel()
+        ahead = np.searchsorted(flat, flat + np.repeat(gap * (1 + 1e-6), m) + 1e-6 * (1 + np.abs(flat)))
+        reach = (ahead.reshape(a, m) - np.arange(a * m).reshape(a, m) - 1).max(axis=1)
+        rows = np.argsort(-reach, kind="stable")  # formations by reach, farthest first: each step is a prefix
+        x, y, limit = x[rows], y[rows], (gap[rows] * (1 + 1e-9)) ** 2
+        counts = np.searchsorted(-reach[rows], -np.arange(1, m), side="right")  # formations reaching each step
+        b, t, k = [], [], []
+        for step, c in enumerate(counts[counts > 0], start=1):
+            dx, dy = x[:c, :-step] - x[:c, step:], y[:c, :-step] - y[:c, step:]
+            rs, ts = np.nonzero(dx * dx + dy * dy < limit[:c, None])  # a superset of the close pairs
+            b.append(rows[rs]), t.append(ts), k.append(np.full(len(ts), step))
+        if not b:
+            break
+        b, t, k = np.concatenate(b), np.concatenate(t), np.concatenate(k)
+        i, j = order[b, t], order[b, t + k]
+        dx, dy = (f[..., c].ravel()[b * m + i] - f[..., c].ravel()[b * m + j] for c in range(2))  # f_i - f_j
+        dist = np.sqrt(dx * dx + dy * dy)
+        close = dist < gap[b]
+        if not close.any():
+            break
+        b, i, j, dx, dy, dist = b[close], i[close], j[close], dx[close], dy[close], dist[close]
+        unit = np.stack([dx, dy], axis=1) / np.maximum(dist, 1e-12)[:, None]
+        same = dist <= 1e-12
+        unit[same] = tie[i[same]] - tie[j[same]]
+        push = 0.5 * ((gap[b] - dist) + 0.01 * gap[b])[:, None] * unit
+        robot = np.concatenate([b * m + i, b * m + j])
+        delta = np.stack([np.bincount(robot, np.concatenate([push[:, c], -push[:, c]]), a * m)
+                          for c in range(2)], axis=-1).reshape(f.shape)
+        moving = np.bincount(b, minlength=a) > 0
+        active = active[moving]
+        formations[active] = np.clip(f[moving] + delta[moving], 0.0, CANVAS)
     return formations
 
 
