@@ -2,7 +2,9 @@
 
 import numpy as np
 import pytest
+from scipy.spatial import Delaunay
 
+from clipswarm_gcs.formation import render
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.shapes import SHAPES, place, sample_formation
 from clipswarm_gcs.formation.training_data import contour_ious
@@ -64,3 +66,66 @@ def test_a_lights_drawing_is_the_robots_glowing_and_no_contour_line(contour):
 def test_an_unknown_drawing_is_refused():
     with pytest.raises(ValueError, match="drawing must be one of"):
         Drawer(96, "hull", drawing="neon")
+
+
+def _awkward_batch(robots: int = 70) -> np.ndarray:
+    """Random robots, robots clipped onto the canvas edges, coincident ones, a grid and a ring (cocircular)."""
+    rng = np.random.default_rng(4)
+    uniform = rng.uniform(0, 100, (24, robots, 2))
+    clipped = np.clip(rng.normal(50, 40, (8, robots, 2)), 0, 100)
+    clipped[:, :3] = clipped[:, 3:4]
+    side = int(np.ceil(np.sqrt(robots)))
+    grid = (np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:robots] * 80 / (side - 1) + 10)
+    angle = np.arange(robots) * 2 * np.pi / robots
+    ring = 50 + 40 * np.c_[np.cos(angle), np.sin(angle)]
+    shapes = np.stack([_ring(name, robots, on_contour=0.6, seed=k) for k, name in enumerate(NAMES[:6])])
+    return np.concatenate([uniform, clipped, grid[None], ring[None], shapes])
+
+
+def _qhull_only(points: np.ndarray) -> list:
+    found = []
+    for p in points:
+        try:
+            found.append(render.Delaunay(p).simplices)
+        except render.QhullError:
+            found.append(None)
+    return found
+
+
+@pytest.mark.parametrize("size", [96, 224])
+@pytest.mark.parametrize("robots", [70, 8])
+def test_alpha_drawings_are_those_of_qhulls_triangulation(size, robots, monkeypatch):
+    """The fast triangulation (OpenCV's Subdiv2D) is kept only where it is the Delaunay one, so a drawing
+    is pixel for pixel the one Qhull's triangulation gives (the drawer used Qhull alone before)."""
+    formations = _awkward_batch(robots)
+    fast = Drawer(size, "alpha").draw(formations)
+    images, on_contour = fast.images.copy(), fast.on_contour.copy()
+    monkeypatch.setattr(render, "_triangulations", _qhull_only)
+    slow = Drawer(size, "alpha").draw(formations)
+    np.testing.assert_array_equal(images, slow.images)
+    np.testing.assert_array_equal(on_contour, slow.on_contour)
+
+
+def test_qhull_triangulates_only_the_formations_subdiv_may_have_got_wrong(monkeypatch):
+    calls = []
+    monkeypatch.setattr(render, "Delaunay", lambda p: calls.append(len(p)) or Delaunay(p))
+    px = Drawer(96).to_pixels(_awkward_batch())
+    uniform, grid_and_ring = px[:24], px[32:34]  # random robots are in general position; a grid and a ring are not
+    found = render._triangulations(uniform)
+    assert len(calls) <= 3
+    calls.clear()
+    render._triangulations(grid_and_ring)
+    assert len(calls) == 2
+    for points, triangles in zip(uniform, found):
+        assert {tuple(sorted(t)) for t in triangles} == {tuple(sorted(t)) for t in Delaunay(points).simplices}
+
+
+def test_a_batch_draws_as_its_formations_one_by_one():
+    formations = _awkward_batch()[::3]
+    drawer = Drawer(96, "alpha")
+    batch = drawer.draw(formations)
+    images, on_contour = batch.images.copy(), batch.on_contour.copy()
+    for f, formation in enumerate(formations):
+        alone = drawer.draw(formation[None])
+        np.testing.assert_array_equal(alone.images[0], images[f])
+        np.testing.assert_array_equal(alone.on_contour[0], on_contour[f])

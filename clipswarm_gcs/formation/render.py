@@ -51,8 +51,8 @@ class Drawings:
     on_contour: np.ndarray  # (n, m) bool: robot lies on the drawn contour
 
 
-def _alpha_complex(points: np.ndarray, factor: float) -> tuple[np.ndarray, np.ndarray] | None:
-    """The alpha shape's Delaunay triangles (t, 3) and bare edges (e, 2), or None when it has neither.
+def _alpha_complexes(points: np.ndarray, factor: float) -> list[tuple[np.ndarray, np.ndarray] | None]:
+    """Each formation's alpha shape: its Delaunay triangles (t, 3) and bare edges (e, 2), or None when it has neither.
 
     Alpha is `factor` times the spacing the robots would have if spread evenly
     over their convex hull, so it follows the formation's size and robot
@@ -62,21 +62,34 @@ def _alpha_complex(points: np.ndarray, factor: float) -> tuple[np.ndarray, np.nd
     (no triangle beside it has an obtuse angle facing it). Without the bare
     edges a ring of robots, which is how every clean outline looks, would
     have no triangles and draw as scattered fragments.
+
+    `points` is (n, m, 2): one Delaunay triangulation per formation, then the
+    tests on all their triangles at once, as one set numbered across the
+    batch (per formation, a dozen numpy calls on a hundred triangles cost
+    more than the triangulation).
     """
-    try:
-        tri = Delaunay(points)
-    except QhullError:
-        return None
-    simp, across = tri.simplices, tri.neighbors  # across[t, j]: the triangle beyond the edge facing vertex j
+    n, m, _ = points.shape
+    triangulations = _triangulations(points)
+    formation = [f for f in range(n) if triangulations[f] is not None]
+    complexes: list[tuple[np.ndarray, np.ndarray] | None] = [None] * n
+    if not formation:
+        return complexes
+    counts = np.array([len(triangulations[f]) for f in formation])
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    simp = np.concatenate([triangulations[f] + f * m for f in formation])
+    owner = np.repeat(np.arange(len(counts)), counts)
+    across = _neighbours(simp)  # across[t, j]: the triangle beyond the edge facing vertex j
+    flat = points.reshape(-1, 2)
     # slot j of a triangle: its vertex j and the edge facing it (vertices j+1, j+2)
-    ends = np.stack([np.roll(simp, -1, axis=1), np.roll(simp, -2, axis=1)], axis=-1)  # (t, 3, 2)
-    corner, p1, p2 = points[simp], points[ends[..., 0]], points[ends[..., 1]]
+    ends = np.stack([simp[:, [1, 2, 0]], simp[:, [2, 0, 1]]], axis=-1)  # (t, 3, 2)
+    corner, p1, p2 = flat[simp], flat[ends[..., 0]], flat[ends[..., 1]]
     facing = np.linalg.norm(p2 - p1, axis=-1)  # (t, 3) length of the edge facing each vertex
     obtuse = ((p1 - corner) * (p2 - corner)).sum(-1) < 0
     u, v = p1[:, 0] - corner[:, 0], p2[:, 0] - corner[:, 0]
     cross = np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])
     circumradius = facing.prod(axis=1) / np.maximum(2 * cross, 1e-12)
-    alpha = factor * np.sqrt(cross.sum() / 2 / len(points))  # the triangulation covers the hull
+    area = np.array([cross[a:b].sum() for a, b in zip(starts[:-1], starts[1:])])  # each triangulation covers its hull
+    alpha = (factor * np.sqrt(area / 2 / m))[owner]  # (t,)
     keep = circumradius <= alpha
 
     t, j = np.nonzero((across < 0) | (across > np.arange(len(simp))[:, None]))  # every edge once
@@ -85,11 +98,96 @@ def _alpha_complex(points: np.ndarray, factor: float) -> tuple[np.ndarray, np.nd
     o = np.where(shared, beyond, t)
     jo = (across[o] == t[:, None]).argmax(axis=1)  # the same edge's slot in the triangle beyond
     attached = obtuse[t, j] | (shared & obtuse[o, jo])
-    bare = (facing[t, j] <= 2 * alpha) & ~attached & ~keep[t] & ~(shared & keep[o])
-    edges = ends[t[bare], j[bare]]
-    if not keep.any() and not len(edges):
-        return None
-    return simp[keep], edges
+    bare = (facing[t, j] <= 2 * alpha[t]) & ~attached & ~keep[t] & ~(shared & keep[o])
+    kept, t, j = np.nonzero(keep)[0], t[bare], j[bare]
+    kept_at, bare_at = np.searchsorted(kept, starts), np.searchsorted(t, starts)
+    for g, f in enumerate(formation):
+        triangles = simp[kept[kept_at[g]:kept_at[g + 1]]] - f * m
+        edges = ends[t[bare_at[g]:bare_at[g + 1]], j[bare_at[g]:bare_at[g + 1]]] - f * m
+        if len(triangles) or len(edges):
+            complexes[f] = triangles, edges
+    return complexes
+
+
+def _triangulations(points: np.ndarray) -> list[np.ndarray | None]:
+    """The Delaunay triangles (t, 3) of each of (n, m, 2) formations, None where the robots are collinear.
+
+    OpenCV's Subdiv2D triangulates 70 points several times faster than
+    scipy's Qhull, but in float32, and it can leave out thin triangles along
+    the hull. So its triangulation is kept only where it is certainly the
+    Delaunay one, tested for the whole batch at once: every robot a corner,
+    every triangle turning the same way, every inner edge Delaunay with a
+    margin (the corner beyond it clearly outside the triangle's circumcircle)
+    and every outer edge on the hull (no robot beyond it). Formations that
+    fail (robots on a common circle, as in a grid, coincident or collinear
+    robots) go to Qhull as before, so the drawing is the same either way:
+    where the triangulation is unique both find it, and where it is not,
+    Qhull's is the one drawn.
+    """
+    n, m, _ = points.shape
+    p32 = points.astype(np.float32)
+    keys = p32.view(np.uint64)[..., 0]  # (n, m): x and y bits together, exact
+    order = np.argsort(keys, axis=1, kind="stable")
+    ranked = np.take_along_axis(keys, order, axis=1)
+    # Subdiv2D's three outer corners lie a few times its box away: a box this big cuts off no hull triangle
+    middle = np.round(p32.mean(axis=1)).astype(int)
+    span = np.maximum(np.ptp(p32, axis=1).max(axis=1), 1e-12)
+    reach = 100 * (span.astype(int) + 1)
+    found: list[np.ndarray | None] = []
+    for f in range(n):
+        subdiv = cv2.Subdiv2D((middle[f, 0] - reach[f], middle[f, 1] - reach[f], 2 * reach[f], 2 * reach[f]))
+        subdiv.insert(p32[f])
+        corners = np.asarray(subdiv.getTriangleList(), np.float32).reshape(-1, 2).view(np.uint64).ravel()
+        found.append(order[f, np.searchsorted(ranked[f], corners)].reshape(-1, 3))
+    counts = np.array([len(t) for t in found])
+    doubtful = counts == 0
+    if counts.any():
+        owner = np.repeat(np.arange(n), counts)
+        simp = np.concatenate([t + f * m for f, t in enumerate(found)])
+        x, y = points[..., 0].ravel(), points[..., 1].ravel()
+        scale = (1e-9 * span.astype(float) ** 4)[owner]  # (t,) a margin, in units of the formation's size
+        used = np.zeros(n * m, bool)
+        used[simp] = True
+        doubtful |= ~used.reshape(n, m).all(axis=1)
+        a, b, c = simp.T
+        turn = np.sign((x[b] - x[a]) * (y[c] - y[a]) - (y[b] - y[a]) * (x[c] - x[a]))
+        first = np.concatenate([[0], np.cumsum(counts)])[owner]
+        doubtful[owner[(turn == 0) | (turn != turn[first])]] = True
+        across = _neighbours(simp)
+        t, j = np.nonzero(across > np.arange(len(simp))[:, None])  # every inner edge once
+        o = across[t, j]
+        corners = simp[:, 0] + simp[:, 1] + simp[:, 2]
+        beyond = corners[o] - corners[t] + simp[t, j]  # the corner of the triangle beyond
+        dx, dy = x[simp[t]] - x[beyond, None], y[simp[t]] - y[beyond, None]  # (e, 3)
+        lift = dx * dx + dy * dy
+        inside = (lift[:, 0] * (dx[:, 1] * dy[:, 2] - dy[:, 1] * dx[:, 2])
+                  + lift[:, 1] * (dx[:, 2] * dy[:, 0] - dy[:, 2] * dx[:, 0])
+                  + lift[:, 2] * (dx[:, 0] * dy[:, 1] - dy[:, 0] * dx[:, 1])) * turn[t]
+        doubtful[owner[t][inside > -scale[t]]] = True
+        t, j = np.nonzero(across < 0)
+        e0, e1, inner = simp[t, (j + 1) % 3], simp[t, (j + 2) % 3], simp[t, j]
+        ex, ey = x[e1] - x[e0], y[e1] - y[e0]
+        rx = points[owner[t], :, 0] - x[e0, None]  # (edges, m) every robot of the formation, from the edge
+        ry = points[owner[t], :, 1] - y[e0, None]
+        side = (ex[:, None] * ry - ey[:, None] * rx) * (ex * (y[inner] - y[e0]) - ey * (x[inner] - x[e0]))[:, None]
+        doubtful[owner[t][((side < scale[t, None]) & (side != 0)).any(axis=1)]] = True
+    for f in np.nonzero(doubtful)[0]:
+        try:
+            found[f] = Delaunay(points[f]).simplices
+        except QhullError:
+            found[f] = None
+    return found
+
+
+def _neighbours(simplices: np.ndarray) -> np.ndarray:
+    """(t, 3): the triangle beyond the edge facing each vertex of each triangle, -1 on the boundary."""
+    u, v = simplices[:, [1, 2, 0]].astype(np.int64), simplices[:, [2, 0, 1]]
+    key = (np.minimum(u, v) * (simplices.max() + 1) + np.maximum(u, v)).ravel()
+    order = np.argsort(key, kind="stable")
+    pair = np.nonzero(key[order[1:]] == key[order[:-1]])[0]
+    across = np.full(key.shape, -1)
+    across[order[pair]], across[order[pair + 1]] = order[pair + 1] // 3, order[pair] // 3
+    return across.reshape(-1, 3)
 
 
 def _hull_loop(points: np.ndarray) -> np.ndarray:
@@ -106,9 +204,15 @@ def region_outline(px: np.ndarray, size: int, kind: ContourKind,
     alpha shape (gaps between sparse interior robots) are filled: a drawing
     shows the outline, not the interior.
     """
+    complex_ = None if kind == "hull" else _alpha_complexes(px[None], factor)[0]
+    return _region(px, size, complex_)
+
+
+def _region(px: np.ndarray, size: int,
+            complex_: tuple[np.ndarray, np.ndarray] | None) -> tuple[np.ndarray, list[np.ndarray]]:
+    """`region_outline` of an alpha complex from `_alpha_complexes` (None: the hull)."""
     fixed = np.round(px * 16).astype(np.int32)
     region = np.zeros((size, size), np.uint8)
-    complex_ = None if kind == "hull" else _alpha_complex(px, factor)
     if complex_ is None:
         outlines = [fixed[_hull_loop(px)]]
         cv2.fillPoly(region, outlines, 1, shift=4)
@@ -175,13 +279,14 @@ class Drawer:
         images.fill(255)
         on_contour = np.zeros((n, m), bool)
         px = self.to_pixels(formations)
+        complexes = _alpha_complexes(px, ALPHA_FACTOR) if self.contour == "alpha" else None
         for i in range(n):
-            if self.contour == "hull":
+            if complexes is None:
                 loop = _hull_loop(px[i])
                 on_contour[i, loop] = True
                 outlines = [np.round(px[i][loop] * 16).astype(np.int32)]
             else:
-                region, outlines = region_outline(px[i], self.size, "alpha")
+                region, outlines = _region(px[i], self.size, complexes[i])
                 on_contour[i] = self._near_outline(region, px[i])
             if self.drawing == "contour":
                 cv2.polylines(images[i], outlines, True, 0, self.line, cv2.LINE_AA, shift=4)
