@@ -205,13 +205,12 @@ def region_outline(px: np.ndarray, size: int, kind: ContourKind,
     shows the outline, not the interior.
     """
     complex_ = None if kind == "hull" else _alpha_complexes(px[None], factor)[0]
-    return _region(px, size, complex_)
+    return _region(px, np.round(px * 16).astype(np.int32), size, complex_)
 
 
-def _region(px: np.ndarray, size: int,
+def _region(px: np.ndarray, fixed: np.ndarray, size: int,
             complex_: tuple[np.ndarray, np.ndarray] | None) -> tuple[np.ndarray, list[np.ndarray]]:
-    """`region_outline` of an alpha complex from `_alpha_complexes` (None: the hull)."""
-    fixed = np.round(px * 16).astype(np.int32)
+    """`region_outline` given the robots in fixed point too and the alpha complex (None: the hull)."""
     region = np.zeros((size, size), np.uint8)
     if complex_ is None:
         outlines = [fixed[_hull_loop(px)]]
@@ -279,15 +278,17 @@ class Drawer:
         images.fill(255)
         on_contour = np.zeros((n, m), bool)
         px = self.to_pixels(formations)
+        fixed = np.round(px * 16).astype(np.int32)
         complexes = _alpha_complexes(px, ALPHA_FACTOR) if self.contour == "alpha" else None
+        rc = np.clip(np.round(px[..., ::-1]).astype(np.int64), 0, self.size - 1)  # (n, m, 2) row, col
         for i in range(n):
             if complexes is None:
                 loop = _hull_loop(px[i])
                 on_contour[i, loop] = True
-                outlines = [np.round(px[i][loop] * 16).astype(np.int32)]
+                outlines = [fixed[i][loop]]
             else:
-                region, outlines = _region(px[i], self.size, complexes[i])
-                on_contour[i] = self._near_outline(region, px[i])
+                region, outlines = _region(px[i], fixed[i], self.size, complexes[i])
+                on_contour[i] = self._near_outline(region, rc[i])
             if self.drawing == "contour":
                 cv2.polylines(images[i], outlines, True, 0, self.line, cv2.LINE_AA, shift=4)
         self._stamp_dots(images, px)
@@ -302,10 +303,9 @@ class Drawer:
             halo = cv2.addWeighted(halo, GLOW_GAIN, halo, 0.0, 255.0 * (1 - GLOW_GAIN))  # 255 - gain * (255 - halo)
             np.minimum(image, halo, out=image)
 
-    def _near_outline(self, region: np.ndarray, px: np.ndarray) -> np.ndarray:
-        """Robots within a couple of pixels of the region's edge: the ones the outline passes through."""
+    def _near_outline(self, region: np.ndarray, rc: np.ndarray) -> np.ndarray:
+        """Robots (pixel row, col) within a couple of pixels of the region's edge: the ones the outline passes through."""
         inner = cv2.erode(region, self._erode_kernel)
-        rc = np.clip(np.round(px[:, ::-1]).astype(np.int64), 0, self.size - 1)
         return inner[rc[:, 0], rc[:, 1]] == 0
 
     def _stamp_dots(self, images: np.ndarray, px: np.ndarray) -> None:
