@@ -134,13 +134,16 @@ def _triangulations(points: np.ndarray) -> list[np.ndarray | None]:
     span = np.maximum(np.ptp(p32, axis=1).max(axis=1), 1e-12)
     reach = 100 * (span.astype(int) + 1)
     found: list[np.ndarray | None] = []
+    doubtful = np.zeros(n, bool)
     for f in range(n):
         subdiv = cv2.Subdiv2D((middle[f, 0] - reach[f], middle[f, 1] - reach[f], 2 * reach[f], 2 * reach[f]))
         subdiv.insert(p32[f])
         corners = np.asarray(subdiv.getTriangleList(), np.float32).reshape(-1, 2).view(np.uint64).ravel()
-        found.append(order[f, np.searchsorted(ranked[f], corners)].reshape(-1, 3))
+        at = np.minimum(np.searchsorted(ranked[f], corners), m - 1)
+        doubtful[f] = not (ranked[f, at] == corners).all()  # a corner that is no robot: never seen, but cheap
+        found.append(order[f, at].reshape(-1, 3))
     counts = np.array([len(t) for t in found])
-    doubtful = counts == 0
+    doubtful |= counts == 0
     if counts.any():
         owner = np.repeat(np.arange(n), counts)
         simp = np.concatenate([t + f * m for f, t in enumerate(found)])
