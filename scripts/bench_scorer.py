@@ -6,7 +6,11 @@ For an open_clip model with random weights (no download), per precision:
          evaluations per second over its iterations.
 The raw timing is taken before and after the loop and averaged, so a change
 in machine load hits both alike. The ratio loop/raw says how much of the
-encoder's speed the search keeps (target >= 0.9). Prints a markdown table.
+encoder's speed the search keeps (target >= 0.9). On a machine shared with
+other jobs that ratio follows the load, so the table also gives the drawing
+alone (`Drawer.draw`, ms per formation, on one thread beside nothing) next to
+the encoder's ms per image: the figure that does not depend on the load.
+Prints a markdown table.
 
     .venv/bin/python scripts/bench_scorer.py                   # ViT-B-32, fp32 and bf16, hull and alpha
     .venv/bin/python scripts/bench_scorer.py --precisions bf16 --contours hull
@@ -38,6 +42,19 @@ def raw_encoder(scorer: ClipScorer, images: int, batch_size: int) -> float:
     for _ in range(rounds):
         scorer.encode_prepared(batch)
     return rounds * batch_size / (time.perf_counter() - start)
+
+
+def drawing(size: int, contour: str, batch_size: int, rounds: int = 5) -> float:
+    """Milliseconds per formation of `Drawer.draw` alone (70 random robots), the fastest of a few batches."""
+    formations = np.random.default_rng(1).uniform(0, 100, (batch_size, 70, 2))
+    drawer = Drawer(size, contour)
+    drawer.draw(formations)  # warm-up
+    best = np.inf
+    for _ in range(rounds):
+        start = time.perf_counter()
+        drawer.draw(formations)
+        best = min(best, time.perf_counter() - start)
+    return best / batch_size * 1e3
 
 
 def search_loop(scorer: ClipScorer, params: SearchParams) -> float:
@@ -73,8 +90,9 @@ def main() -> None:
           f"{torch.backends.cpu.get_cpu_capability()}, {os.cpu_count()} cores, torch {torch.__version__}, "
           f"{torch.get_num_threads()} threads); "
           f"batch {args.batch_size}, loop: n={base.population} m={base.robots} x {base.iterations} iterations\n")
-    print("| model | precision | contour | raw encoder, img/s (before, after) | search loop, evals/s | loop / raw |")
-    print("|---|---|---|---|---|---|")
+    print("| model | precision | contour | raw encoder, img/s (before, after) | search loop, evals/s | loop / raw "
+          "| encoder, ms/image | drawing, ms/formation |")
+    print("|---|---|---|---|---|---|---|---|")
     for precision in args.precisions:
         scorer = ClipScorer(model, tokenizer, ImageNorm.from_model(model), device=device, precision=precision,
                             id=f"{args.model}:random")
@@ -83,8 +101,9 @@ def main() -> None:
             loop = search_loop(scorer, SearchParams(**{**base.__dict__, "contour": contour}))
             after = raw_encoder(scorer, args.raw_images // 2, args.batch_size)
             raw = (before + after) / 2  # around the loop, so a change in machine load hits both alike
+            draw = drawing(scorer.image_size, contour, args.batch_size)
             print(f"| {args.model} | {precision} | {contour} | {raw:.1f} ({before:.1f}, {after:.1f}) | {loop:.1f} "
-                  f"| {loop / raw:.2f} |", flush=True)
+                  f"| {loop / raw:.2f} | {1e3 / raw:.1f} | {draw:.2f} |", flush=True)
 
 
 if __name__ == "__main__":
