@@ -113,10 +113,6 @@ class Iteration:
         return self.evaluations / self.seconds if self.seconds > 0 else 0.0
 
 
-AXIS = np.array([np.cos(0.3), np.sin(0.3)])
-"""`spread`'s sweep axis: slanted, so that robots along a canvas edge do not tie along it."""
-
-
 def spread(formations: np.ndarray, spacing: float, rounds: int = 30) -> np.ndarray:
     """Push apart, in place, robots closer than `spacing` x their formation's span.
 
@@ -143,19 +139,20 @@ def spread(formations: np.ndarray, spacing: float, rounds: int = 30) -> np.ndarr
     if spacing <= 0 or m < 2:
         return formations
     tie = np.stack([np.cos(np.arange(m)), np.sin(np.arange(m))], axis=1)  # direction for coincident robots
+    axis = np.array([np.cos(0.3), np.sin(0.3)])  # the sweep's, slanted
     active = np.arange(n)
     for _ in range(rounds):
         a = len(active)
         f = formations[active]  # (a, m, 2)
-        order = np.argsort(f @ AXIS, axis=1)
+        order = np.argsort(f @ axis, axis=1)
         x, y = (np.take_along_axis(f[..., c], order, axis=1) for c in range(2))  # robots in order along the axis
         gap = spacing * np.maximum(np.ptp(x, axis=1), np.ptp(y, axis=1))  # (a,)
-        along = x * AXIS[0] + y * AXIS[1]  # |along_i - along_j| <= |f_i - f_j|
+        along = x * axis[0] + y * axis[1]  # |along_i - along_j| <= |f_i - f_j|
         # steps each formation needs: how many robots after each lie within the gap along the axis (a bound:
         # the rows are offset into one sorted array, so a relative and an absolute slack cover the rounding)
         base = np.arange(a)[:, None] * (2 * np.abs(along).max() + 1)
         flat = (along + base).ravel()
-        ahead = np.searchsorted(flat, flat + np.repeat(gap * (1 + 1e-6), m) + 1e-6 * (1 + np.abs(flat)))
+        ahead = np.searchsorted(flat, flat + np.repeat(gap * (1 + 1e-9), m) + 1e-9 * (1 + np.abs(flat)))
         reach = (ahead.reshape(a, m) - np.arange(a * m).reshape(a, m) - 1).max(axis=1)
         rows = np.argsort(-reach, kind="stable")  # formations by reach, farthest first: each step is a prefix
         x, y, limit = x[rows], y[rows], (gap[rows] * (1 + 1e-9)) ** 2
