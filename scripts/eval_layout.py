@@ -1,39 +1,48 @@
 """Lights on the outline (issue 15): what re-placing the robots along the found contour changes, and what
 searching with the lights drawing changes.
 
-    python scripts/eval_layout.py                                  # full size: n 1600, 50 iterations (~50 min, 2 cores)
-    python scripts/eval_layout.py --population 800 --iterations 30 # the README's table (~14 min)
+    python scripts/eval_layout.py                                  # the search's defaults (paper: n 1600, 50 it, ~50 min)
+    python scripts/eval_layout.py --population 400 --iterations 15 --threads 1  # reduced (~5 min)
     python scripts/eval_layout.py --population 200 --iterations 5 --drawings contour  # a quick check that it runs
+    python scripts/eval_layout.py --param method=paper --param warm_start=paper     # any SearchParams field
 
 Runs the real search with the bundled scorer on the paper's nine prompts
 (`eval_formations.PROMPTS`, 70 robots, spacing 0 as there) and on the demo's
 8-robot "a diamond" (the demo fleet's spacing), once per drawing the scorer is
 shown (`--drawings`: the paper's contour drawing, the lights-only one), then
-`choose_layout` with the same drawing. Prints a markdown table: IoU of the
-contour with the true shape (the formation's own contour kind, as
-eval_formations judges it), the share of robots on the outline and the largest
-dark stretch over the even spacing, each for the search's formation (on its
-outline) and the re-placed one (on the outline it draws itself; kept or not;
-nan where it could not be made), which was kept with both scores, and the
-issue's targets the re-placed formation misses: every robot on the outline
-where it can hold them at the spacing ("on"), dark stretch <= 1.3 ("dark"),
-IoU not lower ("IoU").
+`polish.choose_layout` with the same drawing. The search runs with
+`SearchParams`' defaults (method, warm start, Table 1) except what
+`--population` (scaled as `SearchParams.scaled` does), `--iterations` and
+`--param` say; the header names the method. Prints a markdown table: IoU of
+the contour with the true shape (the formation's own contour kind, as
+eval_formations judges it) for the search's formation, the even layout and the
+polished even layout; the share of robots on the outline and the largest dark
+stretch over the even spacing, for the search's formation (on its outline)
+and the polished one (on the outline it draws itself; kept or not; nan where
+it could not be made); which was kept; the steady scores of the found, even
+and polished formations and the drawings the polish scored; and the issue's
+targets the polished formation misses: every robot on the outline where it
+can hold them at the spacing ("on"), dark stretch <= 1.3 ("dark"), IoU not
+lower than the found formation's ("IoU").
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import platform
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
 from eval_formations import PROMPTS
 from clipswarm_gcs.fleet_file import FleetConfig
-from clipswarm_gcs.formation.layout import (EVEN_STRETCH, LayoutChoice, choose_layout, formation_outline,
-                                            largest_dark_stretch, on_outline_share, search_spacing, true_shape_iou)
+from clipswarm_gcs.formation.layout import (EVEN_STRETCH, formation_outline, largest_dark_stretch, on_outline_share,
+                                            search_spacing, true_shape_iou)
+from clipswarm_gcs.formation.polish import LayoutChoice, choose_layout
 from clipswarm_gcs.formation.render import DRAWINGS
 from clipswarm_gcs.formation.scorers.bundled import load_bundled
 from clipswarm_gcs.formation.search import SearchParams, search
@@ -65,6 +74,16 @@ def missed(before: tuple[float, float, float], after: tuple[float, float, float]
     return ", ".join(misses) or "-"
 
 
+def param(text: str) -> tuple[str, Any]:
+    """`--param KEY=VALUE`: a SearchParams field and its value, typed as the field's default is."""
+    key, sep, value = text.partition("=")
+    fields = {f.name: f for f in dataclasses.fields(SearchParams)}
+    if not sep or key not in fields:
+        raise argparse.ArgumentTypeError(f"{text!r} is not KEY=VALUE for a SearchParams field ({', '.join(fields)})")
+    default = fields[key].default
+    return key, value if isinstance(default, str) else type(default)(value)
+
+
 def cpu_name() -> str:
     """The CPU's model name, as lscpu gives it (AMX Xeon and AVX2 EPYC machines differ ~1.3x in speed)."""
     lines = Path("/proc/cpuinfo").read_text().splitlines() if Path("/proc/cpuinfo").exists() else []
@@ -74,8 +93,10 @@ def cpu_name() -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--population", type=int, default=1600)
-    ap.add_argument("--iterations", type=int, default=50)
+    ap.add_argument("--population", type=int, help="n, scaling b, k and r (default: the search's)")
+    ap.add_argument("--iterations", type=int, help="default: the search's")
+    ap.add_argument("--param", type=param, action="append", default=[], metavar="KEY=VALUE",
+                    help="any other SearchParams field, e.g. method=paper (repeatable)")
     ap.add_argument("--robots", type=int, default=70, help="robots of the nine prompts' formations")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--drawings", default=",".join(DRAWINGS), help="drawings to search with, comma-separated")
@@ -92,29 +113,64 @@ def main() -> None:
     for drawing in args.drawings.split(","):
         for prompt, contour, robots, spacing in runs:
             t = time.perf_counter()
-            params = SearchParams.scaled(args.population, iterations=args.iterations, robots=robots,
-                                         contour=contour, spacing=spacing, drawing=drawing)
+            params = SearchParams.scaled(args.population, **{**dict(args.param), "iterations": args.iterations,
+                                                             "robots": robots, "contour": contour,
+                                                             "spacing": spacing, "drawing": drawing})
             found = search(prompt, scorer, params, seed=args.seed)
+            searched = time.perf_counter() - t
             choice: LayoutChoice = choose_layout(found, scorer, search_spacing(found))
             shape = shape_named_in(prompt)
             assert shape is not None
             before = measure(found.positions, contour, shape)
             after = measure(choice.laid, contour, shape) if choice.laid is not None else NAN3
-            seconds = time.perf_counter() - t
-            rows.append((f"{prompt} (m {robots})", contour, drawing, *before, *after, choice.kept,
-                         choice.search_score, choice.layout_score, missed(before, after), seconds))
-            print(f"{drawing}: {prompt!r} m {robots}: kept {choice.kept} ({seconds:.0f} s) {choice.reason}",
-                  flush=True)
+            even_iou = true_shape_iou(choice.even, shape, contour) if choice.even is not None else float("nan")
+            rows.append(Row(f"{prompt} (m {robots})", contour, drawing, before, even_iou, after, choice, searched,
+                            time.perf_counter() - t - searched))
+            print(f"{drawing}: {prompt!r} m {robots}: kept {choice.kept} ({searched:.0f} s search, "
+                  f"{rows[-1].polish_s:.0f} s layout) {choice.reason}", flush=True)
 
-    print(f"\nbundled scorer ({scorer.precision}), seed {args.seed}, n {args.population}, {args.iterations} "
-          f"iterations, {args.threads} threads, {cpu_name()}\n")
-    print("| prompt | contour | drawing | IoU found | IoU re-placed | on found | on re-placed | dark found "
-          "| dark re-placed | kept | score found | score re-placed | missed | s |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for name, contour, drawing, i0, s0, d0, i1, s1, d1, kept, score0, score1, misses, seconds in rows:
-        outline_score = "-" if score1 is None else f"{score1:+.3f}"
-        print(f"| {name} | {contour} | {drawing} | {i0:.3f} | {i1:.3f} | {s0:.0%} | {s1:.0%} | {d0:.2f} | {d1:.2f} "
-              f"| {kept} | {score0:+.3f} | {outline_score} | {misses} | {seconds:.0f} |")
+    print(f"\nbundled scorer ({scorer.precision}), seed {args.seed}, method {params.method}, warm start "
+          f"{params.warm_start}, n {params.population}, {params.iterations} iterations, {args.threads} threads, "
+          f"{cpu_name()}\n")
+    print("| prompt | contour | drawing | IoU found | IoU even | IoU polished | on found | on polished | dark found "
+          "| dark polished | kept | score found | score even | score polished | polish evals | missed | s search "
+          "| s layout |")
+    print("|" + "---|" * 18)
+    for row in rows:
+        print(row.markdown())
+    for drawing in args.drawings.split(","):
+        mine = [row for row in rows if row.drawing == drawing]
+        print(f"\n{drawing}: even layout kept in {sum(row.choice.kept == 'outline' for row in mine)} of {len(mine)}; "
+              f"targets met by the polished one in {sum(row.missed() == '-' for row in mine)} of {len(mine)}")
+
+
+def score_text(score: float | None) -> str:
+    return "-" if score is None else f"{score:+.3f}"
+
+
+@dataclasses.dataclass
+class Row:
+    """One run of the table: the measures of the found and the polished formation, and the choice."""
+
+    name: str
+    contour: str
+    drawing: str
+    found: tuple[float, float, float]  # IoU, on, dark
+    even_iou: float
+    polished: tuple[float, float, float]
+    choice: LayoutChoice
+    search_s: float
+    polish_s: float
+
+    def missed(self) -> str:
+        return missed(self.found, self.polished)
+
+    def markdown(self) -> str:
+        (i0, s0, d0), (i1, s1, d1), c = self.found, self.polished, self.choice
+        return (f"| {self.name} | {self.contour} | {self.drawing} | {i0:.3f} | {self.even_iou:.3f} | {i1:.3f} "
+                f"| {s0:.0%} | {s1:.0%} | {d0:.2f} | {d1:.2f} | {c.kept} | {c.search_score:+.3f} "
+                f"| {score_text(c.even_score)} | {score_text(c.layout_score)} | {c.polish_evaluations} "
+                f"| {self.missed()} | {self.search_s:.0f} | {self.polish_s:.0f} |")
 
 
 if __name__ == "__main__":

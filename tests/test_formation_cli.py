@@ -37,7 +37,8 @@ def test_formation_writes_json_and_the_papers_figures(tmp_path, monkeypatch, cap
     assert len(result.history) == 16
     scores, kept = result.params["layout_scores"], result.params["layout_kept"]  # --layout outline, the default
     assert result.params["layout"] == "outline" and result.score == scores[kept]
-    assert scores["found"] == max(result.history)  # the IoU scorer rescores the search's best as the search did
+    # rescored steady (polish.steady_score: the mean over sub-pixel shifts), near the search's own best
+    assert abs(scores["found"] - max(result.history)) < 0.05
     assert result.params["population"] == 200 and result.params["lim"] == 2.0 and result.params["iterations"] == 16
     names = sorted(p.name for p in out.glob("*.png"))
     assert names == ["best_0001.png", "best_0006.png", "best_0015.png", "best_0016.png", "similarity.png"]

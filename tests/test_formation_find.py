@@ -16,8 +16,10 @@ from clipswarm_gcs.cli import app
 from clipswarm_gcs.colour import NAMED, SHOW_WHITE
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation import find
-from clipswarm_gcs.formation.layout import outline_layout, search_spacing
+from clipswarm_gcs.formation.layout import (formation_outline, largest_dark_stretch, on_outline_share, outline_layout,
+                                            search_spacing)
 from clipswarm_gcs.formation.methods import METHODS, SearchMethod, make_method
+from clipswarm_gcs.formation.polish import SHIFTS, LayoutChoice
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers.iou import IouScorer
 from clipswarm_gcs.formation.search import SearchParams, search
@@ -139,7 +141,7 @@ def test_layout_found_is_the_search_formation_unchanged():
     assert "layout_scores" not in kept.params
 
 
-def test_layout_outline_rescores_both_in_one_batch_keeps_one_and_says_which(monkeypatch):
+def test_layout_outline_rescores_both_in_one_batch_polishes_keeps_one_and_says_which(monkeypatch):
     class Counting(IouScorer):
         batches: list[int] = []
 
@@ -150,21 +152,34 @@ def test_layout_outline_rescores_both_in_one_batch_keeps_one_and_says_which(monk
     out = io.StringIO()
     scorer = Counting()
     params = SearchParams.scaled(iterations=3, **{**SMALL, "robots": 16})
-    searched = search("a square", IouScorer(), params, seed=2)
+    searched = search("a square", scorer, params, seed=2)
+    searches = len(scorer.batches)
     scorer.batches.clear()
     monkeypatch.setattr(find, "make_scorer", lambda *a: scorer)
-    [kept] = find.find_formations(["a square"], Console(file=out, width=200), clip="iou", seed=2, iterations=3,
+    [kept] = find.find_formations(["a square"], Console(file=out, width=300), clip="iou", seed=2, iterations=3,
                                   **{**SMALL, "robots": 16})
-    assert scorer.batches[-1] == 2  # the found formation and the re-placed one, after the search's own batches
+    # after the search's own batches: the found formation and the even one, each over the sub-pixel shifts,
+    # then the polish's batches, as many drawings as the params record
+    layout = scorer.batches[searches:]
+    assert layout[0] == 2 * SHIFTS ** 2
     p = kept.params
+    assert sum(layout[1:]) == p["layout_polish_evaluations"]
     assert p["layout"] == "outline" and p["layout_kept"] in ("outline", "found")
-    assert set(p["layout_scores"]) == {"found", "outline"} and kept.score == p["layout_scores"][p["layout_kept"]]
-    laid = outline_layout(searched.positions, "hull", search_spacing(searched))
-    expected = laid if p["layout_kept"] == "outline" else searched.positions
-    np.testing.assert_array_equal(kept.positions, expected)
+    scores = p["layout_scores"]
+    assert set(scores) == {"found", "outline", "even"} and kept.score == scores[p["layout_kept"]]
+    assert scores["outline"] >= scores["even"]  # the polish never lowers the score
+    if p["layout_kept"] == "found":
+        np.testing.assert_array_equal(kept.positions, searched.positions)
+    else:
+        own = formation_outline(kept.positions, "hull")
+        assert on_outline_share(kept.positions, own) == 1.0 and largest_dark_stretch(kept.positions, own) <= 1.3
+        if not p["layout_polish_evaluations"]:
+            np.testing.assert_array_equal(kept.positions,
+                                          outline_layout(searched.positions, "hull", search_spacing(searched)))
     [line] = [line for line in out.getvalue().splitlines() if line.startswith("layout:")]
-    assert ("re-placed on the outline are kept" in line) == (p["layout_kept"] == "outline"), line
-    assert json.loads(json.dumps(kept.to_dict()))["params"]["layout_scores"] == p["layout_scores"]
+    assert ("evenly on the outline are kept" in line) == (p["layout_kept"] == "outline"), line
+    assert f"{p['layout_polish_evaluations']} evaluations" in line or "no polish" in line, line
+    assert json.loads(json.dumps(kept.to_dict()))["params"]["layout_scores"] == scores
 
 
 def test_an_unknown_layout_or_drawing_is_refused_before_any_model_loads(monkeypatch):
@@ -189,3 +204,13 @@ def test_the_search_shows_the_scorer_lights_drawings_when_asked():
     first = initial_population(np.random.default_rng(4), params.population, params.robots, "paper")[:50]
     np.testing.assert_array_equal(Recording.seen[0], Drawer(128, "hull", drawing="lights").draw(first).images)
     assert found.params["drawing"] == "lights" and len(found.history) == 2
+
+
+def test_the_layout_line_says_what_was_kept_on_what_scores_after_how_many_evaluations():
+    formation = Formation(positions=np.eye(3, 2), prompt="a square", score=0.3)
+    polished = find.layout_line(LayoutChoice(formation, "outline", 0.30, 0.29, np.eye(3, 2), np.eye(3, 2), 0.25, 512))
+    assert polished == ("layout: the robots evenly on the outline are kept: 0.2900 (polished from 0.2500 in 512 "
+                        "evaluations) against the found formation's 0.3000 (within 0.02)")
+    rejected = find.layout_line(LayoutChoice(formation, "found", 0.30, 0.20, np.eye(3, 2), np.eye(3, 2), 0.1, 1536))
+    assert rejected == ("layout: the found formation is kept: the robots evenly on the outline score 0.2000 "
+                        "(polished from 0.1000 in 1536 evaluations) against the found formation's 0.3000")

@@ -5,8 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from clipswarm_gcs.formation.layout import (KEEP_TOLERANCE, choose_layout, formation_outline, largest_dark_stretch,
-                                            on_outline_share, outline_layout, search_spacing, true_shape_iou)
+from clipswarm_gcs.formation.layout import (EVEN_STRETCH, distance_to_outline, formation_outline,
+                                            largest_dark_stretch, on_outline_share, outline_layout, outline_unit,
+                                            search_spacing, true_shape_iou)
+from clipswarm_gcs.formation.polish import (DRIFT, KEEP_TOLERANCE, SHIFTS, choose_layout, polish_layout,
+                                            steady_score)
 from clipswarm_gcs.formation.render import Drawer, region_outline
 from clipswarm_gcs.formation.scorers.iou import IouScorer
 from clipswarm_gcs.formation.shapes import SHAPES, interior_points, perimeter_points, place
@@ -132,8 +135,11 @@ def test_the_layout_is_kept_when_the_scorer_rates_it_as_the_search_formation():
 
     assert choice.kept == "outline"
     assert choice.layout_score >= choice.search_score - KEEP_TOLERANCE
-    np.testing.assert_array_equal(choice.formation.positions,
-                                  outline_layout(formation.positions, "hull", search_spacing(formation)))
+    np.testing.assert_array_equal(choice.even, outline_layout(formation.positions, "hull", search_spacing(formation)))
+    if choice.even_score >= choice.search_score - KEEP_TOLERANCE:  # nothing to polish: the even layout as it is
+        assert choice.polish_evaluations == 0 and choice.layout_score == choice.even_score
+        np.testing.assert_array_equal(choice.laid, choice.even)
+    np.testing.assert_array_equal(choice.formation.positions, choice.laid)
     assert choice.formation.score == choice.layout_score and choice.formation.prompt == "a diamond"
 
 
@@ -153,10 +159,12 @@ class CentreInk:
 def test_the_search_formation_is_kept_when_the_layout_scores_lower():
     formation = diamond_formation()
 
-    choice = choose_layout(formation, CentreInk(), search_spacing(formation))
+    choice = choose_layout(formation, CentreInk(), search_spacing(formation), budget=32)
 
     assert choice.kept == "found"
     assert choice.layout_score < choice.search_score - KEEP_TOLERANCE
+    assert choice.layout_score >= choice.even_score  # polished, never worse
+    assert 0 < choice.polish_evaluations <= 32 * SHIFTS ** 2
     np.testing.assert_array_equal(choice.formation.positions, formation.positions)
     assert choice.formation.score == choice.search_score
 
@@ -173,3 +181,81 @@ def test_the_search_formation_is_kept_when_its_robots_do_not_fit_at_the_spacing(
 def test_search_spacing_is_the_share_of_the_span_in_canvas_units():
     formation = diamond_formation()
     assert search_spacing(formation) == pytest.approx(0.05 * 0.7 * CANVAS)
+
+
+def squashed_diamond() -> np.ndarray:
+    """A diamond found a fifth too flat: the even layout on its outline scores below a true diamond."""
+    positions, _ = found("diamond", edge=30, inside=6)
+    return CENTRE + (positions - CENTRE) * [1.0, 0.8]
+
+
+def iou_steady(prompt: str, contour: str = "hull"):
+    scorer = IouScorer()
+    scorer.set_prompt(prompt)
+    return steady_score(scorer, Drawer(scorer.image_size, contour))
+
+
+def test_the_polish_raises_the_score_and_its_lights_stay_even_on_their_outline_near_the_found_one():
+    laid = outline_layout(squashed_diamond(), "hull")
+    score = iou_steady("a diamond")
+    [start] = score(laid[None])
+
+    polished = polish_layout(laid, start, score, "hull", 0.0, target=1.0, seed=3, budget=96)
+
+    assert polished.score > start  # the IoU scorer rewards undoing the squash
+    assert polished.score == pytest.approx(score(polished.positions[None])[0])
+    assert 0 < polished.tries <= 96
+    own = formation_outline(polished.positions, "hull")
+    assert polished.positions.shape == laid.shape
+    assert on_outline_share(polished.positions, own) == 1.0
+    assert largest_dark_stretch(polished.positions, own) <= EVEN_STRETCH
+    found_outline = formation_outline(laid, "hull")
+    # within the drift allowed, give or take the spacing of the points it is sampled at (~0.4 units here)
+    assert distance_to_outline(polished.positions, found_outline).max() <= 1.05 * DRIFT * outline_unit(found_outline)
+    again = polish_layout(laid, start, score, "hull", 0.0, target=1.0, seed=3, budget=96)
+    np.testing.assert_array_equal(again.positions, polished.positions)
+
+
+def test_the_polish_never_lowers_the_score_and_scores_nothing_at_the_target():
+    laid = outline_layout(squashed_diamond(), "hull")
+    calls = []
+
+    def worse_off(formations):  # every try scores below the start: the start comes back
+        calls.append(len(formations))
+        return np.full(len(formations), -1.0)
+
+    kept = polish_layout(laid, 0.5, worse_off, "hull", 0.0, target=1.0, budget=64)
+    assert kept.score == 0.5 and sum(calls) == kept.tries > 0
+    np.testing.assert_array_equal(kept.positions, laid)
+
+    calls.clear()
+    done = polish_layout(laid, 0.5, worse_off, "hull", 0.0, target=0.5)
+    assert done.tries == 0 and calls == []
+
+
+def test_the_polish_keeps_an_alpha_outlines_lights_even():
+    laid = outline_layout(found("star", edge=50, inside=6)[0], "alpha")
+    score = iou_steady("a star", "alpha")
+    [start] = score(laid[None])
+
+    polished = polish_layout(laid, start, score, "alpha", 0.0, target=1.0, seed=1, budget=32)
+
+    own = formation_outline(polished.positions, "alpha")
+    assert polished.score >= start
+    assert on_outline_share(polished.positions, own) == 1.0
+    assert largest_dark_stretch(polished.positions, own) <= EVEN_STRETCH
+
+
+def test_a_steady_score_is_the_mean_over_sub_pixel_shifts():
+    scorer = IouScorer()
+    scorer.set_prompt("a diamond")
+    drawer = Drawer(scorer.image_size, "hull")
+    positions = squashed_diamond()
+    pixel = CANVAS / (scorer.image_size - 1 - 2 * 0.04 * scorer.image_size)  # the drawer's 4 % margin
+    offsets = np.array([[dx, dy] for dy in (-0.25, 0.25) for dx in (-0.25, 0.25)]) * pixel
+    assert SHIFTS ** 2 == len(offsets)
+
+    [steady] = steady_score(scorer, drawer)(positions[None])
+
+    each = scorer.score(drawer.draw(positions[None] + offsets[:, None]).images)
+    assert steady == pytest.approx(each.mean())

@@ -191,5 +191,6 @@ def test_formation_command_with_a_local_checkpoint(tiny, tmp_path, monkeypatch, 
     assert result.params["population"] == 64 and result.params["precision"] == "fp32"
     scores = result.params["layout_scores"]  # --layout outline, the default: the kept one's score, both recorded
     assert result.score == scores[result.params["layout_kept"]]
-    assert scores["found"] == pytest.approx(max(result.history), abs=1e-5)  # rescored in another batch
+    # rescored steady (polish.steady_score: the mean over sub-pixel shifts), near the search's own best
+    assert abs(scores["found"] - max(result.history)) < 0.05
     assert sorted(p.name for p in out.glob("*.png")) == ["best_0001.png", "best_0006.png", "similarity.png"]

@@ -1,8 +1,8 @@
 """The paper's figure for one run: B at iterations 1, 6, 15 and the last, and the best score per iteration.
 
-Each `best_XXXX.png` shows the drawing the scorer saw (same contour, same
-style, drawn larger), titled with its iteration and score; `similarity.png`
-plots `Formation.history`. Matplotlib runs headless (Agg).
+Each `best_XXXX.png` shows the drawing the scorer saw (same contour, and the
+contour or lights drawing as the formation's params say; drawn larger), titled
+with its iteration and score; `similarity.png` plots `Formation.history`. Matplotlib runs headless (Agg).
 """
 
 from __future__ import annotations
@@ -33,7 +33,8 @@ def write_figures(out: Path, formation: Formation, snapshots: dict[int, np.ndarr
     from matplotlib.ticker import MaxNLocator
 
     out.mkdir(parents=True, exist_ok=True)
-    drawer = Drawer(FIGURE_PX, formation.contour)  # type: ignore[arg-type]
+    drawer = Drawer(FIGURE_PX, formation.contour,  # type: ignore[arg-type]
+                    drawing=formation.params.get("drawing", "contour"))
     written = []
     for it, positions in sorted(snapshots.items()):
         fig, ax = plt.subplots(figsize=(3.2, 3.5), dpi=150)

@@ -9,10 +9,11 @@ The scorer's resolved precision and device go into each formation's params,
 beside the search method and warm start, and each formation gets its light colour
 from the same scorer once its search is done (`colour.choose_colour`: at most one
 batch of ten plain images, so it costs nothing beside the search). With
-`layout="outline"` (`--layout`, the default) the robots are then re-placed along
-the contour found (`layout.choose_layout`: one batch of two drawings) and the
-re-placed formation is kept only if the scorer agrees; one line says which was
-kept, and the params record it with both scores.
+`layout="outline"` (`--layout`, the default) the robots are then re-placed evenly
+along the contour found, polished with the scorer where it rates them lower
+(`polish.choose_layout`: at most `polish.BUDGET` tries, a few seconds), and kept
+only if the scorer agrees; one line says which was kept, on what scores and
+after how many evaluations, and the params record it.
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.colour import choose_colour
-from clipswarm_gcs.formation.layout import KEEP_TOLERANCE, LayoutChoice, check_layout, choose_layout, search_spacing
+from clipswarm_gcs.formation.layout import check_layout, search_spacing
+from clipswarm_gcs.formation.polish import KEEP_TOLERANCE, LayoutChoice, choose_layout
 from clipswarm_gcs.formation.scorers import Scorer, make_scorer
 from clipswarm_gcs.formation.search import Iteration, SearchParams, check_prompt, search
 from clipswarm_gcs.formation.types import Formation
@@ -64,20 +66,25 @@ def find_formations(prompts: Sequence[str], console: Console, *, clip: str | Non
             console.print(layout_line(choice))
             formation = choice.formation
             formation.params.update(layout_kept=choice.kept,
-                                    layout_scores={"found": choice.search_score, "outline": choice.layout_score})
+                                    layout_scores={"found": choice.search_score, "outline": choice.layout_score,
+                                                   "even": choice.even_score},
+                                    layout_polish_evaluations=choice.polish_evaluations)
         formation.colour = choose_colour(prompt, scorer)
         found.append(formation)
     return found
 
 
 def layout_line(choice: LayoutChoice) -> str:
-    """One line: which layout was kept, on what scores, or why the robots could not be re-placed."""
+    """One line: which layout was kept, on what (steady) scores after how many polish evaluations, or why the
+    robots could not be re-placed."""
     if choice.layout_score is None:
         return f"layout: the found formation is kept: {choice.reason}"
-    scores = f"{choice.layout_score:.4f} against the found formation's {choice.search_score:.4f}"
+    polish = (f"polished from {choice.even_score:.4f} in {choice.polish_evaluations} evaluations"
+              if choice.polish_evaluations else "no polish")
+    scores = f"{choice.layout_score:.4f} ({polish}) against the found formation's {choice.search_score:.4f}"
     if choice.kept == "outline":
-        return f"layout: the robots re-placed on the outline are kept: {scores} (within {KEEP_TOLERANCE})"
-    return f"layout: the found formation is kept: the robots re-placed on the outline score {scores}"
+        return f"layout: the robots evenly on the outline are kept: {scores} (within {KEEP_TOLERANCE})"
+    return f"layout: the found formation is kept: the robots evenly on the outline score {scores}"
 
 
 def search_live(prompt: str, scorer: Scorer, params: SearchParams, seed: int, console: Console,

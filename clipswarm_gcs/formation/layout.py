@@ -6,9 +6,9 @@ no line in the sky. `outline_layout` keeps the outline's corners, spreads the
 other robots evenly by arc length between them (giving up the weakest corners
 where few robots could not light all stretches evenly), fills the inside evenly
 with those the outline cannot hold at the minimum spacing, and re-places an
-alpha shape's lights until they draw the outline they stand on;
-`choose_layout` keeps the result only if the scorer still rates its drawing as
-the search's.
+alpha shape's lights until they draw the outline they stand on
+(`lay_on_outline` does the same on any outline). Which layout a show keeps is
+the scorer's call, in `polish.py`; nothing here scores.
 
 The outline is the one the scorer saw: render.py's `region_outline` (the hull,
 or the alpha shape traced at `OUTLINE_PIXELS`) turned back into canvas units
@@ -18,8 +18,7 @@ root of the area the outline encloses, so they compare across sizes.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
-from typing import Literal, Sequence
+from typing import Sequence
 
 import cv2
 import numpy as np
@@ -27,7 +26,6 @@ from scipy.spatial import cKDTree
 
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.render import ContourKind, Drawer, region_outline
-from clipswarm_gcs.formation.scorers import Scorer
 from clipswarm_gcs.formation.shapes import SHAPES
 from clipswarm_gcs.formation.training_data import contour_ious
 from clipswarm_gcs.formation.types import Formation
@@ -57,14 +55,9 @@ SETTLE_ROUNDS = 3
 """Most rounds of re-placing the robots on the outline they draw (`outline_layout`)."""
 FILL_SHRINK = 0.97
 """Each try of the interior fill shrinks the hexagonal lattice's pitch by this factor."""
-KEEP_TOLERANCE = 0.02
-"""How much lower (in score units) the re-placed drawing may score and still be kept. One true outline
-drawn with its 70 robots slid along it by different offsets scores within 0.005-0.018 on the bundled
-scorer (diamond, hexagon, star, circle): differences that small are the scorer reading dot positions,
-not a different shape, and even spacing is worth them."""
-
 LAYOUTS: tuple[str, ...] = ("outline", "found")
-"""`--layout`: re-place the robots along the contour found (`choose_layout`), or keep the search's formation."""
+"""`--layout`: re-place the robots along the contour found (`polish.choose_layout`), or keep the search's
+formation."""
 
 Outline = Sequence[np.ndarray]
 """Closed polygons (k, 2) in canvas units: one for a hull, one per piece of an alpha shape."""
@@ -98,7 +91,7 @@ def formation_outline(positions: np.ndarray, contour: ContourKind) -> list[np.nd
     loops = [drawer.to_canvas(o.reshape(-1, 2) / 16) for o in outlines]
     largest = max((_area(loop) for loop in loops), default=0.0)
     loops = [loop for loop in loops if largest > 0 and _area(loop) >= PIECE * largest]
-    return loops if contour == "hull" else [_simplified(loop, SIMPLIFY * _unit(loops)) for loop in loops]
+    return loops if contour == "hull" else [_simplified(loop, SIMPLIFY * outline_unit(loops)) for loop in loops]
 
 
 def _loops(outline: Outline | np.ndarray) -> list[np.ndarray]:
@@ -113,7 +106,7 @@ def _area(loop: np.ndarray) -> float:
     return abs(float(x @ np.roll(y, -1) - y @ np.roll(x, -1))) / 2
 
 
-def _unit(loops: list[np.ndarray]) -> float:
+def outline_unit(loops: list[np.ndarray]) -> float:
     """The outline's length unit: the square root of the area it encloses."""
     return float(np.sqrt(sum(_area(loop) for loop in loops)))
 
@@ -124,7 +117,7 @@ def _simplified(loop: np.ndarray, epsilon: float) -> np.ndarray:
     return simple.astype(float) if len(simple) >= 3 else loop
 
 
-def _cumulative(loop: np.ndarray) -> np.ndarray:
+def arc_lengths(loop: np.ndarray) -> np.ndarray:
     """Arc length at every vertex and, last, the loop's whole length."""
     return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.roll(loop, -1, axis=0) - loop, axis=1))])
 
@@ -137,6 +130,14 @@ def _at_arc(loop: np.ndarray, cum: np.ndarray, s: np.ndarray) -> np.ndarray:
     return loop[i] * (1 - t) + np.roll(loop, -1, axis=0)[i] * t
 
 
+def points_along(outline: Outline | np.ndarray, count: int) -> np.ndarray:
+    """`count` points evenly spaced by arc length along the whole outline, each loop its share."""
+    loops = _loops(outline)
+    cums = [arc_lengths(loop) for loop in loops]
+    step = sum(cum[-1] for cum in cums) / count
+    return np.vstack([_at_arc(loop, cum, np.arange(0.0, cum[-1], step)) for loop, cum in zip(loops, cums)])
+
+
 def _nearest_on(points: np.ndarray, loop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Each point's distance to a closed loop and the arc length of its nearest point on it."""
     a, d = loop, np.roll(loop, -1, axis=0) - loop
@@ -144,7 +145,12 @@ def _nearest_on(points: np.ndarray, loop: np.ndarray) -> tuple[np.ndarray, np.nd
     dist = np.linalg.norm(a[None] + t[..., None] * d[None] - points[:, None], axis=-1)
     j = dist.argmin(axis=1)
     rows = np.arange(len(points))
-    return dist[rows, j], _cumulative(loop)[j] + t[rows, j] * np.linalg.norm(d[j], axis=1)
+    return dist[rows, j], arc_lengths(loop)[j] + t[rows, j] * np.linalg.norm(d[j], axis=1)
+
+
+def distance_to_outline(points: np.ndarray, outline: Outline | np.ndarray) -> np.ndarray:
+    """Each point's distance to the nearest loop of the outline (canvas units)."""
+    return np.min([_nearest_on(np.asarray(points, float), loop)[0] for loop in _loops(outline)], axis=0)
 
 
 def _inside(points: np.ndarray, loops: list[np.ndarray]) -> np.ndarray:
@@ -178,7 +184,7 @@ def _on_outline(positions: np.ndarray, loops: list[np.ndarray], tol: float) -> t
     dist, arc = np.stack(dist), np.stack(arc)
     nearest = dist.argmin(axis=0)
     rows = np.arange(dist.shape[1])
-    return dist[nearest, rows] <= tol * _unit(loops), nearest, arc[nearest, rows]
+    return dist[nearest, rows] <= tol * outline_unit(loops), nearest, arc[nearest, rows]
 
 
 def on_outline_share(positions: np.ndarray, outline: Outline | np.ndarray, tol: float = ON_OUTLINE) -> float:
@@ -197,7 +203,7 @@ def largest_dark_stretch(positions: np.ndarray, outline: Outline | np.ndarray, t
     on, nearest, arc = _on_outline(positions, loops, tol)
     if not on.any():
         return np.inf
-    lengths = [_cumulative(loop)[-1] for loop in loops]
+    lengths = [arc_lengths(loop)[-1] for loop in loops]
     largest = 0.0
     for i, length in enumerate(lengths):
         s = np.sort(arc[on & (nearest == i)])
@@ -228,7 +234,7 @@ def _ranked_corners(loops: list[np.ndarray], apart: float, window: float) -> lis
     turns = [_turns(loop) for loop in loops]
     sharp = []
     for i, (loop, t) in enumerate(zip(loops, turns)):
-        cum = _cumulative(loop)
+        cum = arc_lengths(loop)
         along = np.abs(cum[:-1, None] - cum[None, :-1])
         near = np.minimum(along, cum[-1] - along) <= window
         sharp += [(-t[v], i, int(v)) for v in np.nonzero(near @ t > CORNER_TURN)[0]]
@@ -244,7 +250,7 @@ def _stretches(loops: list[np.ndarray], corners: list[tuple[int, int]]) -> list[
     """(loop, arc length where it starts, length) of every stretch of outline between neighbouring corners."""
     out = []
     for i, loop in enumerate(loops):
-        cum = _cumulative(loop)
+        cum = arc_lengths(loop)
         c = np.sort(cum[[v for j, v in corners if j == i]])
         out += [(i, float(a), float(b - a)) for a, b in zip(c, np.append(c[1:], c[0] + cum[-1]))]
     return out
@@ -296,7 +302,7 @@ def _share_gaps(lengths: np.ndarray, count: int) -> np.ndarray:
 def _spread_on(loops: list[np.ndarray], corners: list[tuple[int, int]], count: int) -> list[np.ndarray]:
     """`count` robots on the outline, per loop in order along it: one on every corner, the rest evenly by arc
     length between corners."""
-    cums = [_cumulative(loop) for loop in loops]
+    cums = [arc_lengths(loop) for loop in loops]
     stretches = _stretches(loops, corners)
     gaps = _share_gaps(np.array([length for _, _, length in stretches]), count)
     placed = [(i, _at_arc(loops[i], cums[i], a + np.arange(g) * length / g))
@@ -325,14 +331,14 @@ def _fill(loops: list[np.ndarray], ring: np.ndarray, count: int, spacing: float)
         return np.empty((0, 2))
     every = np.vstack(loops)
     lo, hi = every.min(axis=0), every.max(axis=0)
-    start = max(spacing, np.sqrt(2 * _unit(loops) ** 2 / (np.sqrt(3) * count)))
+    start = max(spacing, np.sqrt(2 * outline_unit(loops) ** 2 / (np.sqrt(3) * count)))
     pitches = [*start * FILL_SHRINK ** np.arange(int(np.log(spacing / start) / np.log(FILL_SHRINK)) + 1), spacing]
     ring_tree = cKDTree(ring)
     for pitch in pitches:
         points = _hex_lattice(lo, hi, pitch)
         points = points[_inside(points, loops)]
         if len(points):
-            points = points[np.min([_nearest_on(points, loop)[0] for loop in loops], axis=0) >= spacing / 2]
+            points = points[distance_to_outline(points, loops) >= spacing / 2]
         far = ring_tree.query(points)[0]
         points, far = points[far >= spacing], far[far >= spacing]
         if len(points) >= count:
@@ -364,74 +370,54 @@ def outline_layout(positions: np.ndarray, contour: ContourKind, spacing: float =
     hull, rarely more than two for an alpha shape, each blunting such notches
     a little.
     """
-    laid = np.asarray(positions, float)
+    return lay_on_outline(formation_outline(positions, contour), len(positions), contour, spacing)
+
+
+def lay_on_outline(loops: Outline, robots: int, contour: ContourKind, spacing: float = 0.0) -> np.ndarray:
+    """`robots` robots laid on a given outline by `outline_layout`'s rules, settled on the outline they draw.
+
+    The outline need not be a formation's own: `polish.polish_layout` lays
+    robots on moved copies of one, so every formation it tries is lit the way
+    `outline_layout` lights a found one.
+    """
+    loops = _loops(loops)
     for _ in range(SETTLE_ROUNDS):
-        laid, lights, loops = _laid_on(laid, contour, spacing)
+        laid, lights = _laid_on(loops, robots, spacing)
         own = formation_outline(laid, contour)
         planned = max(EVEN_STRETCH, largest_dark_stretch(laid, loops))
         if _on_outline(laid[:lights], own, ON_OUTLINE)[0].all() and largest_dark_stretch(laid, own) <= planned:
             return laid
+        loops = own
     raise LayoutError(f"the robots re-placed on the {contour} outline do not settle on an outline of their own "
                       f"in {SETTLE_ROUNDS} rounds")
 
 
-def _laid_on(positions: np.ndarray, contour: ContourKind,
-             spacing: float) -> tuple[np.ndarray, int, list[np.ndarray]]:
-    """One round of `outline_layout`: the robots re-placed on the outline they draw, how many light it, and
-    that outline."""
-    robots = len(positions)
-    loops = formation_outline(positions, contour)
-    if not loops:
+def outline_corners(loops: Outline, robots: int, spacing: float = 0.0) -> list[tuple[int, int]]:
+    """The corners (loop, vertex) that keep a robot when `robots` robots light the outline, sharpest first.
+
+    Corners closer than `CORNER_MERGE` of the even spacing (or than `spacing`)
+    merge, and a vertex is a corner by how far the outline turns within one
+    even spacing either side of it (`_ranked_corners`).
+    """
+    loops = _loops(loops)
+    length = sum(arc_lengths(loop)[-1] for loop in loops)
+    return _ranked_corners(loops, max(spacing, CORNER_MERGE * length / robots), length / robots)[:robots]
+
+
+def _laid_on(loops: list[np.ndarray], robots: int, spacing: float) -> tuple[np.ndarray, int]:
+    """One round of `lay_on_outline`: the robots placed on the outline and how many of them light it."""
+    if not loops or sum(map(_area, loops)) <= 0:
         raise LayoutError("the formation's contour encloses no area")
-    length = sum(_cumulative(loop)[-1] for loop in loops)
-    ranked = _ranked_corners(loops, max(spacing, CORNER_MERGE * length / robots), length / robots)
+    length = sum(arc_lengths(loop)[-1] for loop in loops)
+    ranked = outline_corners(loops, robots, spacing)
     count = max(len(loops), min(robots, int(length / spacing) if spacing > 0 else robots))
     while True:
         ring = np.vstack(_even_ring(loops, ranked, count))
         if count == len(loops) or _least_distance(ring) >= spacing:
-            return np.vstack([ring, _fill(loops, ring, robots - count, spacing)]), count, loops
+            return np.vstack([ring, _fill(loops, ring, robots - count, spacing)]), count
         count -= 1
-
-
-# --------------------------------------------------------------------------- keep or revert
-
-@dataclass(frozen=True)
-class LayoutChoice:
-    """What `choose_layout` kept, and the two scores it decided on."""
-
-    formation: Formation  # the kept one, its score the one it got here
-    kept: Literal["outline", "found"]
-    search_score: float  # the search's formation, scored here
-    layout_score: float | None  # the re-placed one; None when it could not be made
-    laid: np.ndarray | None  # the re-placed positions, kept or not; None when they could not be made
-    reason: str = ""  # why they could not be made
 
 
 def search_spacing(formation: Formation) -> float:
     """The least distance the search kept between robots, in canvas units (its `spacing` is a share of the span)."""
     return float(formation.params.get("spacing", 0.0)) * float(np.ptp(formation.positions, axis=0).max())
-
-
-def choose_layout(formation: Formation, scorer: Scorer, spacing: float,
-                  tolerance: float = KEEP_TOLERANCE) -> LayoutChoice:
-    """Re-place the found formation's robots (`outline_layout`) and keep that only if it scores no more than
-    `tolerance` below the search's formation.
-
-    Both are drawn as the search drew them (its contour and drawing) and scored
-    here in one batch with the formation's own prompt, so the comparison is like
-    for like whatever scorer found the formation and whatever batch its best
-    score came from. When the robots cannot be re-placed nothing is scored and
-    the formation comes back as it is. The re-placed robots lie within the
-    found outline's bounds, so their span is not larger and `spacing` as a
-    share of it holds.
-    """
-    try:
-        laid = outline_layout(formation.positions, formation.contour, spacing)
-    except LayoutError as err:
-        return LayoutChoice(formation, "found", formation.score, None, None, str(err))
-    scorer.set_prompt(formation.prompt)
-    drawer = Drawer(scorer.image_size, formation.contour, drawing=formation.params.get("drawing", "contour"))
-    before, after = (float(s) for s in scorer.score(drawer.draw(np.stack([formation.positions, laid])).images))
-    if after >= before - tolerance:
-        return LayoutChoice(replace(formation, positions=laid, score=after), "outline", before, after, laid)
-    return LayoutChoice(replace(formation, score=before), "found", before, after, laid)
