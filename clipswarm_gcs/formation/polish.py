@@ -116,8 +116,8 @@ def polish_layout(laid: np.ndarray, laid_score: float, score: Score, contour: Co
     `laid_score` is `laid`'s own score: the polish never returns less, and
     nothing is scored when it reaches `target` already. It stops as soon as a
     try reaches `target`, after `budget` tries, or when the step is below
-    `LEAST_STEP`. A try whose lights draw an outline more than `DRIFT` from
-    `laid`'s is not scored, nor counted. `spacing` (canvas units) holds as a
+    `LEAST_STEP`. A try whose moved outline gets more than `DRIFT` from
+    `laid`'s is not laid, scored or counted. `spacing` (canvas units) holds as a
     share of the formation's span: an outline scaled larger keeps its robots
     proportionally further apart. Deterministic given `seed` and a
     deterministic `score`.
@@ -134,12 +134,12 @@ def polish_layout(laid: np.ndarray, laid_score: float, score: Score, contour: Co
         for _ in range(BATCH):
             moved = (_moved_whole(loops, rng, step) if rng.random() < WHOLE
                      else _moved_corners(loops, corners, rng, step * unit))
+            if _drift(moved, start) > DRIFT * unit:
+                continue
             try:
-                tried = lay_on_outline(moved, robots, contour, spacing * _span(moved) / span)
+                tries.append(lay_on_outline(moved, robots, contour, spacing * _span(moved) / span))
             except LayoutError:
                 continue
-            if _drift(formation_outline(tried, contour), start) <= DRIFT * unit:
-                tries.append(tried)
         scores = np.asarray(score(np.stack(tries)), float) if tries else np.empty(0)
         used += len(tries)
         if len(tries) and scores.max() > best_score:
@@ -182,11 +182,14 @@ def _moved_whole(loops: list[np.ndarray], rng: np.random.Generator, step: float)
     return [np.clip(centre + (loop - centre) * scale + shift, 0.0, CANVAS) for loop in loops]
 
 
-def _drift(outline: list[np.ndarray], start: list[np.ndarray]) -> float:
-    """How far an outline gets from the found one (canvas units), sampled along it: its edges as well as its
-    vertices, since a corner slid along one edge turns the next edge inwards. The outline is the one a try's
-    lights draw, not the moved one they were laid on: lights settling on a dented hull bridge the dent."""
-    return float(distance_to_outline(np.vstack([*outline, points_along(outline, DRIFT_SAMPLES)]), start).max())
+def _drift(moved: list[np.ndarray], start: list[np.ndarray]) -> float:
+    """How far a moved outline gets from the found one (canvas units), at its vertices and sampled along its
+    edges, since a corner slid along one edge turns the next edge inwards.
+
+    It is the moved outline, not the one its lights draw once settled: lights re-laid on an alpha outline
+    blunt its notches a little on their own (0.04 sqrt-area units for the eval's star, with no move at all),
+    which is `outline_layout`'s doing, not the polish's, and would reject every try."""
+    return float(distance_to_outline(np.vstack([*moved, points_along(moved, DRIFT_SAMPLES)]), start).max())
 
 
 def _span(loops: list[np.ndarray]) -> float:
