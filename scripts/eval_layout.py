@@ -1,7 +1,7 @@
 """Lights on the outline (issue 15): what re-placing the robots along the found contour changes, and what
 searching with the lights drawing changes.
 
-    python scripts/eval_layout.py                                  # the search's defaults (paper: n 1600, 50 it, ~50 min)
+    python scripts/eval_layout.py                                  # the search's defaults (~50 min with the paper's)
     python scripts/eval_layout.py --population 400 --iterations 15 --threads 1  # reduced (~5 min)
     python scripts/eval_layout.py --population 200 --iterations 5 --drawings contour  # a quick check that it runs
     python scripts/eval_layout.py --param method=paper --param warm_start=paper     # any SearchParams field

@@ -8,7 +8,7 @@ import pytest
 from clipswarm_gcs.formation.layout import (EVEN_STRETCH, distance_to_outline, formation_outline,
                                             largest_dark_stretch, on_outline_share, outline_layout, outline_unit,
                                             search_spacing, true_shape_iou)
-from clipswarm_gcs.formation.polish import (DRIFT, KEEP_TOLERANCE, SHIFTS, choose_layout, polish_layout,
+from clipswarm_gcs.formation.polish import (BUDGET, DRIFT, KEEP_TOLERANCE, SHIFTS, choose_layout, polish_layout,
                                             steady_score)
 from clipswarm_gcs.formation.render import Drawer, region_outline
 from clipswarm_gcs.formation.scorers.iou import IouScorer
@@ -159,14 +159,29 @@ class CentreInk:
 def test_the_search_formation_is_kept_when_the_layout_scores_lower():
     formation = diamond_formation()
 
-    choice = choose_layout(formation, CentreInk(), search_spacing(formation), budget=32)
+    choice = choose_layout(formation, CentreInk(), search_spacing(formation), budget=0)
 
     assert choice.kept == "found"
     assert choice.layout_score < choice.search_score - KEEP_TOLERANCE
-    assert choice.layout_score >= choice.even_score  # polished, never worse
-    assert 0 < choice.polish_evaluations <= 32 * SHIFTS ** 2
+    assert choice.polish_evaluations == 0 and choice.layout_score == choice.even_score
     np.testing.assert_array_equal(choice.formation.positions, formation.positions)
     assert choice.formation.score == choice.search_score
+
+
+def test_the_polished_even_layout_is_kept_when_the_polish_brings_it_within_the_tolerance():
+    """CentreInk rates the even ring below the found formation's robots inside; the polish may shrink and
+    move the outline, which brings its line into the middle, and keeps its lights even."""
+    formation = diamond_formation()
+
+    choice = choose_layout(formation, CentreInk(), search_spacing(formation))
+
+    assert choice.even_score < choice.search_score - KEEP_TOLERANCE <= choice.layout_score
+    assert choice.kept == "outline" and 0 < choice.polish_evaluations <= BUDGET * SHIFTS ** 2
+    np.testing.assert_array_equal(choice.formation.positions, choice.laid)
+    own = formation_outline(choice.laid, "hull")
+    assert on_outline_share(choice.laid, own) == 1.0 and largest_dark_stretch(choice.laid, own) <= EVEN_STRETCH
+    assert pairwise(choice.laid).min() >= search_spacing(formation) * np.ptp(choice.laid, axis=0).max() / \
+        np.ptp(formation.positions, axis=0).max() * (1 - 1e-9)  # the spacing, as a share of the span
 
 
 def test_the_search_formation_is_kept_when_its_robots_do_not_fit_at_the_spacing():
@@ -189,6 +204,11 @@ def squashed_diamond() -> np.ndarray:
     return CENTRE + (positions - CENTRE) * [1.0, 0.8]
 
 
+def centre(outline: list[np.ndarray]) -> np.ndarray:
+    every = np.vstack(outline)
+    return (every.min(axis=0) + every.max(axis=0)) / 2
+
+
 def iou_steady(prompt: str, contour: str = "hull"):
     scorer = IouScorer()
     scorer.set_prompt(prompt)
@@ -209,9 +229,9 @@ def test_the_polish_raises_the_score_and_its_lights_stay_even_on_their_outline_n
     assert polished.positions.shape == laid.shape
     assert on_outline_share(polished.positions, own) == 1.0
     assert largest_dark_stretch(polished.positions, own) <= EVEN_STRETCH
-    found_outline = formation_outline(laid, "hull")
-    # within the drift allowed, give or take the spacing of the points it is sampled at (~0.4 units here)
-    assert distance_to_outline(polished.positions, found_outline).max() <= 1.05 * DRIFT * outline_unit(found_outline)
+    found_outline = formation_outline(laid, "hull")  # size and place are free; the shape stays within the drift
+    shape = centre(found_outline) + (polished.positions - centre(own)) * outline_unit(found_outline) / outline_unit(own)
+    assert distance_to_outline(shape, found_outline).max() <= 1.1 * DRIFT * outline_unit(found_outline)
     again = polish_layout(laid, start, score, "hull", 0.0, target=1.0, seed=3, budget=96)
     np.testing.assert_array_equal(again.positions, polished.positions)
 

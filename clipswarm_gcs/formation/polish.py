@@ -22,9 +22,10 @@ fair to it, and neither touches the lights' even spacing:
   on the moved outline by `outline_layout`'s rules (`layout.lay_on_outline`).
   The best try so far is the next start; the step shrinks after a batch that
   finds nothing better; it stops at the target score, the budget or the least
-  step. Corner moves are small and no vertex may end up more than `DRIFT`
-  from the found outline, so a polish tunes the outline, it does not draw
-  another one (the eval's true-shape IoU checks that it did not).
+  step. Corner moves are small and, size and centre aside, no point of the
+  outline may end up more than `DRIFT` from the found outline, so a polish
+  tunes the outline, it does not draw another one (the eval's true-shape IoU
+  checks that it did not).
 
 `choose_layout` keeps the polished even layout when its steady score is no more
 than `KEEP_TOLERANCE` below the found formation's.
@@ -66,11 +67,14 @@ SHRINK = 0.9
 """The step shrinks by this after a batch that improves nothing."""
 LEAST_STEP = 0.003
 """Below this step a move shifts a corner by a fraction of a pixel of the scorer's drawing: the polish stops."""
-DRIFT = 0.03
-"""Most any point of the outline may end up from the found outline, in sqrt-area units (about 2 canvas units on a 70-unit
-diamond, 2 pixels of the bundled scorer's drawing): a polish tunes the outline, it does not redraw it.
-At 0.05 a polished square's true-shape IoU fell by up to 0.03; at 0.03 no polished formation of the
-eval fell by more than 0.011."""
+DRIFT = 0.015
+"""Most any point of the outline may end up from the found outline once both have the same size and centre,
+in sqrt-area units (about 0.7 canvas units on a 70-unit diamond, under a pixel of the bundled scorer's
+drawing): a polish tunes the outline's shape, it does not redraw it. Its size and place on the canvas are
+free (the planner scales a formation to the show's size, so the sky shows the same), and the bundled
+scorer's lights drawing cares for them: a 70-robot diamond's even layout scored 0.2 higher at another size.
+At 0.03 a polished square's true-shape IoU fell by up to 0.027 (the bundled scorer rates a slightly
+skewed square higher); at 0.015 no polished formation of the eval fell by more than 0.008."""
 DRIFT_SAMPLES = 400
 """Points along a moved outline at which its drift is measured: under a pixel apart on the scorer's drawing."""
 MOVED = (1, 2, 3)
@@ -176,20 +180,28 @@ def _moved_whole(loops: list[np.ndarray], rng: np.random.Generator, step: float)
     """The outline scaled about its centre by 1 + a normal draw (`step`) and shifted by `step` of its span:
     its size and place on the scorer's drawing, neither its proportions nor its turn, which the true shape's
     IoU would see (a stretched square scored higher on the bundled scorer and judged lower)."""
-    every = np.vstack(loops)
-    centre, span = (every.min(axis=0) + every.max(axis=0)) / 2, float(np.ptp(every, axis=0).max())
+    centre, span = _centre(loops), _span(loops)
     scale, shift = 1.0 + rng.normal(0.0, step), rng.normal(0.0, step * span, 2)
     return [np.clip(centre + (loop - centre) * scale + shift, 0.0, CANVAS) for loop in loops]
 
 
 def _drift(moved: list[np.ndarray], start: list[np.ndarray]) -> float:
-    """How far a moved outline gets from the found one (canvas units), at its vertices and sampled along its
-    edges, since a corner slid along one edge turns the next edge inwards.
+    """How far a moved outline's shape gets from the found one's (canvas units): scaled to the same area
+    and centred on it, at its vertices and sampled along its edges, since a corner slid along one edge turns
+    the next edge inwards.
 
     It is the moved outline, not the one its lights draw once settled: lights re-laid on an alpha outline
     blunt its notches a little on their own (0.04 sqrt-area units for the eval's star, with no move at all),
     which is `outline_layout`'s doing, not the polish's, and would reject every try."""
-    return float(distance_to_outline(np.vstack([*moved, points_along(moved, DRIFT_SAMPLES)]), start).max())
+    points = np.vstack([*moved, points_along(moved, DRIFT_SAMPLES)])
+    (c0, c1), scale = (_centre(loops) for loops in (moved, start)), outline_unit(start) / outline_unit(moved)
+    return float(distance_to_outline(c1 + (points - c0) * scale, start).max())
+
+
+def _centre(loops: list[np.ndarray]) -> np.ndarray:
+    """The centre of the outline's bounding box, the point `_moved_whole` scales about."""
+    every = np.vstack(loops)
+    return (every.min(axis=0) + every.max(axis=0)) / 2
 
 
 def _span(loops: list[np.ndarray]) -> float:
