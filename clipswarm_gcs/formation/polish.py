@@ -6,12 +6,14 @@ inside and uneven gaps included; the same outline lit evenly
 scorer rates it a few hundredths lower. Two things here make the comparison
 fair to it, and neither touches the lights' even spacing:
 
-- **Steady scores.** Moving a drawing by a third of one of the scorer's pixels
+- **Steady scores.** Moving a drawing by less than one of the scorer's pixels
   changes the bundled scorer's score by 0.013 (standard deviation, pooled over
-  the 20 formations of `scripts/eval_layout.py` at n 400; ranges up to 0.10).
-  The search keeps the best of thousands of draws of that noise, so its
-  formation's score is partly the luck of its pixel alignment (0.003-0.05
-  above its own mean over sub-pixel shifts). `steady_score` scores every
+  the 20 found formations of `scripts/eval_layout.py` at n 400 and their even
+  layouts; one formation's 32 shifts range up to 0.10). The search keeps the
+  best of thousands of draws of that noise, so its formation's score is partly
+  the luck of its pixel alignment (0.003-0.05 above its own mean over a 3 x 3
+  grid of shifts a third of a pixel apart; the even layout's moves by 0.01 at
+  most, either way). `steady_score` scores every
   formation as the mean over a `SHIFTS` x `SHIFTS` grid of sub-pixel shifts,
   so the found one and the even one are compared on their shapes.
 - **A polish.** `polish_layout` gives the even layout a short search of its
