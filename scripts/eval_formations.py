@@ -1,10 +1,12 @@
 """End to end: does the search with the bundled model produce the shape the prompt names?
 
-    python scripts/eval_formations.py                      # the bar: 9 prompts x 3 seeds x 50 iterations, n 1600
-    python scripts/eval_formations.py --iterations 15 --population 400 --seeds 1   # a quicker look
+    python scripts/eval_formations.py                      # the bar: 9 prompts x 3 seeds, the default search
+    python scripts/eval_formations.py --method paper       # the same with Algorithm 1 (50 iterations, n 1600)
+    python scripts/eval_formations.py --method paper --iterations 15 --population 400 --seeds 1   # a quicker look
 
-For each prompt and seed it runs the search (m = 70 and the paper's other
-defaults unless overridden), then takes the final formation's contour (hull,
+For each prompt and seed it runs the search (m = 70 and the search's other
+defaults unless overridden: `--method`, `--budget`, and for `--method paper`
+`--population` and `--iterations`), then takes the final formation's contour (hull,
 or alpha where the prompt is listed with it), centres it and scales it to
 area 1, and computes its IoU with every vocabulary shape (upright). A run
 passes when the prompt's shape ranks first with IoU >= 0.88 (convex shapes)
@@ -45,10 +47,12 @@ CONVEX_BAR, CONCAVE_BAR = 0.88, 0.7
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--iterations", type=int, default=50)
+    ap.add_argument("--method", default=SearchParams().method)
+    ap.add_argument("--budget", type=int, help="evaluations per search (default: the method's own)")
+    ap.add_argument("--iterations", type=int, default=50, help="--method paper only")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--first-seed", type=int, default=0, help="seeds run are first-seed ... first-seed + seeds - 1")
-    ap.add_argument("--population", type=int, default=1600)
+    ap.add_argument("--population", type=int, default=1600, help="--method paper only")
     ap.add_argument("--robots", type=int, default=70)
     ap.add_argument("--prompts", nargs="*", help="only these prompts (default: all nine)")
     ap.add_argument("--json", type=Path, help="also write every run's numbers here")
@@ -60,7 +64,9 @@ def main() -> None:
     scorer = load_bundled("fp32", "cpu")
     names = list(SHAPES)
     console = Console()
-    table = Table(title=f"search with {scorer.id}: m {args.robots}, n {args.population}, {args.iterations} iterations")
+    settings = (f"n {args.population}, {args.iterations} iterations" if args.method == "paper"
+                else f"budget {args.budget or 'default'}")
+    table = Table(title=f"search with {scorer.id}, method {args.method}: m {args.robots}, {settings}")
     for col in ("prompt", "contour", "seed", "IoU true", "best rival", "rank", "pass", "score", "clean", "s"):
         table.add_column(col)
     runs, passed = [], 0
@@ -73,8 +79,9 @@ def main() -> None:
         t0 = time.perf_counter()
         for seed in range(args.first_seed, args.first_seed + args.seeds):
             t = time.perf_counter()
-            params = SearchParams.scaled(args.population, iterations=args.iterations, robots=args.robots,
-                                         contour=contour)
+            paper = dict(population=args.population, iterations=args.iterations) if args.method == "paper" else {}
+            params = SearchParams.scaled(**paper, robots=args.robots, contour=contour, method=args.method,
+                                         budget=args.budget)
             formation = search(prompt, scorer, params, seed=seed)
             ious = contour_ious(formation.positions[None], contour)[0]
             order = np.argsort(-ious)

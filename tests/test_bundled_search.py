@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
+from clipswarm_gcs.formation.methods import race
 from clipswarm_gcs.formation.scorers.bundled import load_bundled
 from clipswarm_gcs.formation.search import SearchParams, search
 from clipswarm_gcs.formation.shapes import SHAPES
@@ -15,27 +17,31 @@ CONVEX_BAR = 0.88
 """scripts/eval_formations.py's bar for a convex shape: the true shape first with at least this hull IoU."""
 
 
-def test_short_search_from_a_random_start_draws_a_triangle():
+@pytest.mark.parametrize("params, first, margin", [
+    (SearchParams.scaled(200, robots=10, iterations=10, warm_start="none", method="paper"), 200, 0.05),
+    (SearchParams(robots=10, warm_start="none", budget=race.FIRST + 800), race.FIRST, 0.02),
+], ids=["paper", "race"])
+def test_short_search_from_a_random_start_draws_a_triangle(params, first, margin):
     """Judged by the true shape's IoU, not by the scorer: the search must reach a triangle (first of the 32
-    shapes, over the convex bar) and end beyond the best its start held. A triangle, because random
-    scatters' hulls are already square-like (a square's IoU tops 0.9 among them)."""
+    shapes, over the convex bar) and end beyond the best its start held (by less for race: the best of its
+    1,200 uniform formations is already a triangle at 0.884). A triangle, because random scatters' hulls are
+    already square-like (a square's IoU tops 0.9 among them)."""
     scorer = load_bundled("fp32", "cpu")
-    params = SearchParams.scaled(200, robots=10, iterations=10, warm_start="none")
     # without a warm start the first population is exactly these uniform formations
-    start = contour_ious(random_formations(np.random.default_rng(0), params.population, params.robots), "hull")
+    start = contour_ious(random_formations(np.random.default_rng(0), first, params.robots), "hull")
     found = search("a triangle", scorer, params, seed=0)
     ious = contour_ious(found.positions[None], "hull")[0]
     print(f"hull IoU with a triangle: best of the random start {start[:, TRIANGLE].max():.3f} -> after the "
           f"search {ious[TRIANGLE]:.3f} (rank {int((ious > ious[TRIANGLE]).sum()) + 1} of {len(SHAPES)})")
     assert ious.argmax() == TRIANGLE and ious[TRIANGLE] >= CONVEX_BAR
-    assert ious[TRIANGLE] >= start[:, TRIANGLE].max() + 0.05
+    assert ious[TRIANGLE] >= start[:, TRIANGLE].max() + margin
 
 
 def test_a_search_shown_the_lights_alone_still_finds_the_shape():
     """The lights drawing (dots with a glow, no contour line), with a warm start whose as-is triangle is all
     robots on the outline: judged by the true shape's IoU, the search must end on a triangle."""
     scorer = load_bundled("fp32", "cpu")
-    params = SearchParams.scaled(200, robots=40, iterations=3, warm_start="paper", drawing="lights")
+    params = SearchParams.scaled(200, robots=40, iterations=3, warm_start="paper", drawing="lights", method="paper")
     found = search("a triangle", scorer, params, seed=0)
     ious = contour_ious(found.positions[None], "hull")[0]
     print(f"lights drawing: hull IoU with a triangle {ious[TRIANGLE]:.3f}, score {found.score:+.3f}")

@@ -73,7 +73,7 @@ def test_unreachable_vehicle_is_named_and_nothing_arms(tmp_path):
 def test_prompt_the_scorer_rejects(tmp_path):
     fleet = write_fleet(tmp_path / "fleet.yaml", 3)
     for prompt, clip in (("   ", []), ("a banana", ["--clip", "iou"])):
-        result = run_cli("fly", prompt, "--fleet", str(fleet), *clip, "--iterations", "1", "--missions",
+        result = run_cli("fly", prompt, "--fleet", str(fleet), *clip, "--budget", "1", "--missions",
                          str(tmp_path / "m"))
         assert result.returncode == 2, result.stderr
         line = _one_error_line(result)

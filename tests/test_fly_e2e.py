@@ -13,7 +13,7 @@ from clipswarm_gcs.mission.record import RECORD_NAME, MissionRecord
 from clipswarm_gcs.mission.replay import closest_flown, touchdowns, tracking_errors
 from clipswarm_gcs.planning.types import Plan
 
-SEARCH = ["--iterations", "2", "--population", "60"]
+SEARCH = ["--budget", "120"]
 SHOW_SIZE = 10.0  # metres; the search keeps its points far enough apart (2 m + 2 x 1 m tracking) for this size
 
 

@@ -13,8 +13,8 @@ from PIL import Image
 from clipswarm_gcs.cli import app
 from clipswarm_gcs.formation.types import Formation
 
-SMALL = ["--robots", "16", "--population", "200", "--best", "5", "--sampled", "30", "--interior", "4",
-         "--random", "30"]
+SMALL = ["--robots", "16", "--method", "paper", "--population", "200", "--best", "5", "--sampled", "30",
+         "--interior", "4", "--random", "30"]
 
 
 def run_cli(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture, *args: str) -> tuple[int, str, str]:
@@ -60,6 +60,10 @@ def test_formation_writes_json_and_the_papers_figures(tmp_path, monkeypatch, cap
     (["a diamond", "--population", "700", "--best", "40", "--sampled", "250", "--random", "230"],
      "use a population of at least 760"),
     (["a blorp", "--clip", "iou"], "names none"),
+    (["a diamond", "--iterations", "5", "--lim", "1"],
+     "--iterations, --lim are settings of --method paper, not of --method race; drop them, set the evaluations "
+     "with --budget, or add --method paper"),
+    (["a diamond", "--budget", "0"], "budget must be at least 1 evaluation"),
 ])
 def test_bad_input_is_one_line_and_exit_code_2(args, message, tmp_path, monkeypatch, capsys):
     code, _, err = run_cli(monkeypatch, capsys, "formation", *args, "--out", str(tmp_path / "run"))

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from rich.console import Console
 
+from clipswarm_gcs import cli
 from clipswarm_gcs.cli import app
 from clipswarm_gcs.colour import NAMED, SHOW_WHITE
 from clipswarm_gcs.errors import UserError
@@ -27,7 +28,7 @@ from clipswarm_gcs.formation.start import initial_population, random_formations
 from clipswarm_gcs.formation.types import Formation
 
 QUIET = Console(file=io.StringIO())
-SMALL = dict(robots=8, population=200, best=5, sampled=30, interior=4, random=30)
+SMALL = dict(robots=8, population=200, best=5, sampled=30, interior=4, random=30, method="paper")
 
 
 def run_cli(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture, *args: str) -> tuple[int, str]:
@@ -100,15 +101,18 @@ def test_no_warm_start_starts_from_uniform_formations_only(warm_start):
     assert found.params["warm_start"] == warm_start
 
 
-def test_paper_is_the_default_method_and_a_search_method():
-    assert SearchParams().method == "paper" and SearchParams().warm_start == "extended"
-    assert isinstance(make_method("paper"), SearchMethod) and make_method("paper").name == "paper"
+def test_race_is_the_default_method_and_both_are_search_methods():
+    assert SearchParams().method == "race" and SearchParams().warm_start == "extended"
+    assert cli._METHOD.default == SearchParams().method  # the CLI's default is the search's
+    for name in METHODS:
+        assert isinstance(make_method(name), SearchMethod) and make_method(name).name == name
+    assert make_method("race") is not make_method("race")  # a fresh one a search: a method may remember
 
 
 def test_unknown_method_and_warm_start_are_one_line_naming_the_known_ones():
     with pytest.raises(UserError) as err:
         SearchParams(method="nosuch")
-    assert str(err.value) == "unknown search method 'nosuch'; use one of: paper"
+    assert str(err.value) == "unknown search method 'nosuch'; use one of: paper, race"
     with pytest.raises(UserError, match="warm start must be one of paper, extended, none, got 'some'"):
         SearchParams(warm_start="some")
 
@@ -118,16 +122,22 @@ class Still:
 
     name = "still"
 
+    def budget(self, params):
+        return 3 * params.population
+
+    def first_population(self, rng, params):
+        return random_formations(rng, params.population, params.robots)
+
     def next_population(self, rng, params, population, scores, on_contour, drawer):
         return population
 
 
 def test_a_new_method_is_one_module_and_one_name(monkeypatch):
-    monkeypatch.setitem(sys.modules, "still_method", SimpleNamespace(METHOD=Still()))
+    monkeypatch.setitem(sys.modules, "still_method", SimpleNamespace(METHOD=Still))
     monkeypatch.setitem(METHODS, "still", "still_method")
-    params = SearchParams(method="still", warm_start="none", iterations=3, **SMALL)
+    params = SearchParams(**{**SMALL, "method": "still"})
     found = search("a square", IouScorer(), params, seed=0)
-    assert found.params["method"] == "still" and found.history[0] == found.history[-1]
+    assert found.params["method"] == "still" and found.history[0] == found.history[-1] and len(found.history) == 3
     assert Formation.from_dict(found.to_dict()).params["method"] == "still"
 
 

@@ -29,7 +29,7 @@ TINY_CFG = {
     "vision_cfg": {"image_size": 64, "layers": 2, "width": 64, "patch_size": 16, "head_width": 32},
     "text_cfg": {"context_length": 77, "vocab_size": 49408, "width": 32, "heads": 2, "layers": 2},
 }
-SMALL = SearchParams(robots=12, iterations=2, population=64, best=4, sampled=16, interior=2, random=16,
+SMALL = SearchParams(method="paper", robots=12, iterations=2, population=64, best=4, sampled=16, interior=2, random=16,
                      batch_size=32)
 
 
@@ -180,7 +180,7 @@ def test_formation_command_with_a_local_checkpoint(tiny, tmp_path, monkeypatch, 
     out = tmp_path / "run"
     monkeypatch.setattr(sys, "argv", [
         "clipswarm-gcs", "formation", "a diamond", "--clip", f"{TINY}:{weights}", "--precision", "fp32",
-        "--robots", "12", "--iterations", "6", "--population", "64", "--best", "4", "--sampled", "16",
+        "--robots", "12", "--method", "paper", "--iterations", "6", "--population", "64", "--best", "4", "--sampled", "16",
         "--interior", "2", "--random", "16", "--seed", "5", "--out", str(out)])
     with pytest.raises(SystemExit) as done:
         app()

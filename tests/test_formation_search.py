@@ -19,7 +19,7 @@ from clipswarm_gcs.formation.shapes import PREDEFINED, SHAPES
 from clipswarm_gcs.formation.training_data import contour_ious
 from clipswarm_gcs.formation.types import CANVAS
 
-QUARTER = SearchParams(robots=20, iterations=30, population=400, best=10, sampled=62, interior=5, random=58,
+QUARTER = SearchParams(method="paper", robots=20, iterations=30, population=400, best=10, sampled=62, interior=5, random=58,
                        warm_start="none")
 """Table 1 at a quarter of its population (alter_best still makes 22 per best formation), from a random start."""
 

@@ -100,7 +100,7 @@ def test_bad_inputs_are_one_line_and_exit_code_2(monkeypatch, capsys, tmp_path, 
 def test_plan_from_a_prompt_searches_first(monkeypatch, capsys, tmp_path):
     """The prompt path, with the IoU test scorer and one search iteration to stay fast."""
     out = tmp_path / "prompt"
-    code, _, err = run(monkeypatch, capsys, "plan", "a diamond", "--clip", "iou", "--iterations", "1", "--out", out)
+    code, _, err = run(monkeypatch, capsys, "plan", "a diamond", "--clip", "iou", "--budget", "60", "--out", out)
     assert code == 0, err
     shape = Formation.load(out / "formation-1.json")
     assert shape.prompt == "a diamond" and shape.robots == 8  # as many robots as the fleet has vehicles

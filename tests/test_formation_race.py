@@ -1,0 +1,79 @@
+"""`--method race`: the budget, the halving of the lineages, the merged moves, and that it climbs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from clipswarm_gcs.formation.methods import race
+from clipswarm_gcs.formation.render import Drawer
+from clipswarm_gcs.formation.scorers.iou import IouScorer
+from clipswarm_gcs.formation.search import SearchParams, search
+from clipswarm_gcs.formation.types import CANVAS
+
+PARAMS = SearchParams(robots=12, warm_start="none")
+
+
+def test_the_budget_is_spent_exactly_and_a_larger_one_continues_the_same_search():
+    short = search("a square", IouScorer(), SearchParams(robots=12, budget=race.FIRST + 300), seed=4)
+    longer = search("a square", IouScorer(), SearchParams(robots=12, budget=race.FIRST + 600), seed=4)
+    assert short.params["evaluations"] == short.params["budget"] == race.FIRST + 300
+    # the first population, then broods of 128 until the budget, the last one cut to what is left
+    assert len(short.history) == 1 + 3 and len(longer.history) == 1 + 5
+    assert longer.history[:3] == short.history[:3]
+    again = search("a square", IouScorer(), SearchParams(robots=12, budget=race.FIRST + 300), seed=4)
+    np.testing.assert_array_equal(again.positions, short.positions)
+
+
+def test_the_default_budget_is_a_tenth_of_the_papers():
+    assert race.Race().budget(SearchParams()) == 8_000 == SearchParams().population * SearchParams().iterations // 10
+
+
+def test_a_search_climbs_from_its_first_population():
+    found = search("a square", IouScorer(), SearchParams(robots=12, warm_start="none", budget=3_000), seed=1)
+    # the IoU scorer's best is 1: the search closes more than half the first population's gap to it
+    assert found.score == max(found.history) and 1 - found.score < 0.5 * (1 - found.history[0])
+
+
+def test_lineages_never_get_worse_and_halve_every_round_down_to_one():
+    rng = np.random.default_rng(0)
+    method, drawer = race.Race(), Drawer(64)
+    scorer = IouScorer()
+    scorer.set_prompt("a square")
+    population = method.first_population(rng, PARAMS)
+    alive, best = [], []
+    for _ in range(5 * race.ROUND):
+        scores = scorer.score(drawer.draw(population).images.copy())
+        population = method.next_population(rng, PARAMS, population, scores, np.zeros(population.shape[:2], bool),
+                                            drawer)
+        alive.append(len(method.best))
+        best.append(method.best_scores.max())
+        assert population.shape == (race.BROOD, 12, 2) and (population >= 0).all() and (population <= CANVAS).all()
+    assert alive[0] == race.LINEAGES == 8
+    assert alive[race.ROUND - 1] == 8 and alive[race.ROUND] == 4 and alive[2 * race.ROUND] == 2
+    assert alive[3 * race.ROUND] == 1 and alive[-1] == 1
+    assert all(b >= a for a, b in zip(best, best[1:]))
+
+
+def test_merge_adds_moves_of_distinct_robots_best_first():
+    moves = np.zeros((5, 4, 2))
+    moves[0, 0] = [1, 0]
+    moves[1, 1] = [0, 1]
+    moves[2, 0] = [5, 5]  # moves robot 0 again: skipped
+    moves[3, 2] = [2, 0]
+    moves[4, 3] = [0, 3]
+    sums = race.merge(moves)
+    assert len(sums) == 2  # after 2 (a MERGES count) and after all 4
+    np.testing.assert_array_equal(sums[0], moves[0] + moves[1])
+    np.testing.assert_array_equal(sums[1], moves[0] + moves[1] + moves[3] + moves[4])
+    assert race.merge(moves[:1]) == []  # one move alone is already scored
+
+
+@pytest.mark.parametrize("spacing", [0.0, 0.1])
+def test_children_keep_the_spacing(spacing):
+    params = SearchParams(robots=12, warm_start="none", spacing=spacing, budget=race.FIRST + 256)
+    found = search("a square", IouScorer(), params, seed=2)
+    if spacing:
+        gaps = np.linalg.norm(found.positions[:, None] - found.positions[None], axis=-1)
+        gaps[np.diag_indices(12)] = np.inf
+        assert gaps.min() >= 0.99 * spacing * np.ptp(found.positions, axis=0).max()
