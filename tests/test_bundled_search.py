@@ -19,7 +19,7 @@ CONVEX_BAR = 0.88
 
 @pytest.mark.parametrize("params, first, margin", [
     (SearchParams.scaled(200, robots=10, iterations=10, warm_start="none", method="paper"), 200, 0.05),
-    (SearchParams(robots=10, warm_start="none", budget=race.FIRST + 800), race.FIRST, 0.02),
+    (SearchParams(method="race", robots=10, warm_start="none", budget=race.FIRST + 800), race.FIRST, 0.02),
 ], ids=["paper", "race"])
 def test_short_search_from_a_random_start_draws_a_triangle(params, first, margin):
     """Judged by the true shape's IoU, not by the scorer: the search must reach a triangle (first of the 32

@@ -60,7 +60,7 @@ def test_formation_writes_json_and_the_papers_figures(tmp_path, monkeypatch, cap
     (["a diamond", "--population", "700", "--best", "40", "--sampled", "250", "--random", "230"],
      "use a population of at least 760"),
     (["a blorp", "--clip", "iou"], "names none"),
-    (["a diamond", "--iterations", "5", "--lim", "1"],
+    (["a diamond", "--method", "race", "--iterations", "5", "--lim", "1"],
      "--iterations, --lim are settings of --method paper, not of --method race; drop them, set the evaluations "
      "with --budget, or add --method paper"),
     (["a diamond", "--budget", "0"], "budget must be at least 1 evaluation"),

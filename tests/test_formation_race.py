@@ -11,17 +11,17 @@ from clipswarm_gcs.formation.scorers.iou import IouScorer
 from clipswarm_gcs.formation.search import SearchParams, search
 from clipswarm_gcs.formation.types import CANVAS
 
-PARAMS = SearchParams(robots=12, warm_start="none")
+PARAMS = SearchParams(method="race", robots=12, warm_start="none")
 
 
 def test_the_budget_is_spent_exactly_and_a_larger_one_continues_the_same_search():
-    short = search("a square", IouScorer(), SearchParams(robots=12, budget=race.FIRST + 300), seed=4)
-    longer = search("a square", IouScorer(), SearchParams(robots=12, budget=race.FIRST + 600), seed=4)
+    short = search("a square", IouScorer(), SearchParams(method="race", robots=12, budget=race.FIRST + 300), seed=4)
+    longer = search("a square", IouScorer(), SearchParams(method="race", robots=12, budget=race.FIRST + 600), seed=4)
     assert short.params["evaluations"] == short.params["budget"] == race.FIRST + 300
     # the first population, then broods of 128 until the budget, the last one cut to what is left
     assert len(short.history) == 1 + 3 and len(longer.history) == 1 + 5
     assert longer.history[:3] == short.history[:3]
-    again = search("a square", IouScorer(), SearchParams(robots=12, budget=race.FIRST + 300), seed=4)
+    again = search("a square", IouScorer(), SearchParams(method="race", robots=12, budget=race.FIRST + 300), seed=4)
     np.testing.assert_array_equal(again.positions, short.positions)
 
 
@@ -30,7 +30,7 @@ def test_the_default_budget_is_a_tenth_of_the_papers():
 
 
 def test_a_search_climbs_from_its_first_population():
-    found = search("a square", IouScorer(), SearchParams(robots=12, warm_start="none", budget=3_000), seed=1)
+    found = search("a square", IouScorer(), SearchParams(method="race", robots=12, warm_start="none", budget=3_000), seed=1)
     # the IoU scorer's best is 1: the search closes more than half the first population's gap to it
     assert found.score == max(found.history) and 1 - found.score < 0.5 * (1 - found.history[0])
 
@@ -71,7 +71,7 @@ def test_merge_adds_moves_of_distinct_robots_best_first():
 
 @pytest.mark.parametrize("spacing", [0.0, 0.1])
 def test_children_keep_the_spacing(spacing):
-    params = SearchParams(robots=12, warm_start="none", spacing=spacing, budget=race.FIRST + 256)
+    params = SearchParams(method="race", robots=12, warm_start="none", spacing=spacing, budget=race.FIRST + 256)
     found = search("a square", IouScorer(), params, seed=2)
     if spacing:
         gaps = np.linalg.norm(found.positions[:, None] - found.positions[None], axis=-1)
