@@ -65,6 +65,11 @@ def run_once(scorer, prompt: str, contour: str, seed: int, method: str, robots: 
             "curve": curve, "seconds": time.perf_counter() - t, "positions": formation.positions.tolist()}
 
 
+def best_at(curve: list, evaluations: int) -> float:
+    """A curve's best score once `evaluations` were spent (its last point at or before them)."""
+    return max((best for spent, best, _ in curve if spent <= evaluations), default=-np.inf)
+
+
 def first_reach(curve: list, target: float) -> tuple[int, float, bool]:
     """Evaluations and seconds at which a curve first reaches `target`, and whether it did at all."""
     for evaluations, best, seconds in curve:
@@ -122,11 +127,14 @@ def main() -> None:
 
 def report(console: Console, runs: dict, methods: list[str], prompts, seeds: int) -> None:
     """The table and, for each method, the median and worst evaluations to reach the paper's score."""
-    table = Table(title="evaluations (and seconds) to reach the paper's 50-iteration score")
+    others = [m for m in methods if m != "paper"]
+    table = Table(title="evaluations (and seconds) to reach the paper's 50-iteration score; the paper's evaluations "
+                        f"to reach each method's score at {GOAL_MEDIAN:,}")
     for col in ("prompt", "seed", "paper's score", *[f"{m}: evals (s)" for m in methods],
-                *[f"{m}: final" for m in methods if m != "paper"]):
+                *[f"{m}: final" for m in others], *[f"{m} at {GOAL_MEDIAN:,}: score, paper's evals" for m in others]):
         table.add_column(col)
     counts: dict[str, list[int]] = {m: [] for m in methods}
+    factors: dict[str, list[float]] = {m: [] for m in others}
     for prompt, _ in prompts:
         for seed in range(seeds):
             target = runs["paper", prompt, seed]["score"]
@@ -135,14 +143,29 @@ def report(console: Console, runs: dict, methods: list[str], prompts, seeds: int
                 evaluations, seconds, reached = first_reach(runs[m, prompt, seed]["curve"], target)
                 counts[m].append(evaluations)
                 cells.append(f"{evaluations:,} ({seconds:.0f})" + ("" if reached else " [red]not reached[/]"))
-            finals = [f"{runs[m, prompt, seed]['score']:+.4f}" for m in methods if m != "paper"]
-            table.add_row(prompt, str(seed), f"{target:+.4f}", *cells, *finals)
+            finals = [f"{runs[m, prompt, seed]['score']:+.4f}" for m in others]
+            equal = []
+            for m in others:
+                score = best_at(runs[m, prompt, seed]["curve"], GOAL_MEDIAN)
+                evaluations, _, reached = first_reach(runs["paper", prompt, seed]["curve"], score)
+                factors[m].append(evaluations / GOAL_MEDIAN if reached else np.inf)
+                equal.append(f"{score:+.4f}, " + (f"{evaluations:,}" if reached else "never"))
+            table.add_row(prompt, str(seed), f"{target:+.4f}", *cells, *finals, *equal)
     console.print(table)
     for m in methods:
         median, worst = statistics.median(counts[m]), max(counts[m])
         goal = "" if m == "paper" else (" (goal met)" if median <= GOAL_MEDIAN and worst <= GOAL_WORST
                                         else " (goal NOT met)")
         console.print(f"{m}: median {median:,.0f} evaluations, worst {worst:,} over {len(counts[m])} runs{goal}",
+                      highlight=False)
+    for m in others:
+        ratio = np.asarray(factors[m])
+        share = np.median([best_at(runs[m, p, s]["curve"], GOAL_MEDIAN) / runs["paper", p, s]["score"]
+                           for p, _ in prompts for s in range(seeds)])
+        console.print(f"the paper needs {np.median(ratio):.1f}x (median; {ratio.min():.1f}x to {ratio.max():.1f}x) "
+                      f"the evaluations to reach {m}'s score at {GOAL_MEDIAN:,} (in {int(np.isinf(ratio).sum())} of "
+                      f"{len(ratio)} runs it never does: {m} is above its final score there); {m}'s score at "
+                      f"{GOAL_MEDIAN:,} is {share:.3f} of the paper's final one (median)",
                       highlight=False)
 
 
