@@ -27,9 +27,10 @@ import numpy as np
 import open_clip
 import torch
 
+from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers.openclip import ClipScorer, ImageNorm, resolve_device
-from clipswarm_gcs.formation.search import Iteration, SearchParams, search
+from clipswarm_gcs.formation.search import Iteration, search
 
 
 def raw_encoder(scorer: ClipScorer, images: int, batch_size: int) -> float:

@@ -35,8 +35,9 @@ from rich.console import Console
 from rich.table import Table
 
 from eval_formations import PROMPTS
+from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.scorers.bundled import load_bundled
-from clipswarm_gcs.formation.search import Iteration, SearchParams, search
+from clipswarm_gcs.formation.search import Iteration, search
 
 GOAL_MEDIAN, GOAL_WORST = 8_000, 20_000
 

@@ -30,10 +30,11 @@ import torch
 from rich.console import Console
 from rich.table import Table
 
+from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers.bundled import load_bundled
+from clipswarm_gcs.formation.search import search
 from clipswarm_gcs.formation.shapes import perimeter_points, place, shape_named_in
-from clipswarm_gcs.formation.search import SearchParams, search
 from clipswarm_gcs.formation.training_data import SHAPES, contour_ious
 from clipswarm_gcs.formation.types import CANVAS
 

@@ -128,9 +128,10 @@ def save(model, config: dict, step: int, extra: dict) -> None:
 
 def mine(model, config: dict, rng: np.random.Generator, args) -> tuple[np.ndarray, np.ndarray]:
     """Short searches with the current model: their winners' drawings and the judge's soft targets for them."""
+    from clipswarm_gcs.formation.params import SearchParams
     from clipswarm_gcs.formation.render import Drawer
     from clipswarm_gcs.formation.scorers.bundled import scorer_from
-    from clipswarm_gcs.formation.search import SearchParams, search
+    from clipswarm_gcs.formation.search import search
 
     scorer = scorer_from(model, config, precision="fp32")
     images, targets = [], []

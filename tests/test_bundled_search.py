@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from clipswarm_gcs.formation.methods import race
+from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.scorers.bundled import load_bundled
-from clipswarm_gcs.formation.search import SearchParams, search
+from clipswarm_gcs.formation.search import search
 from clipswarm_gcs.formation.shapes import SHAPES
 from clipswarm_gcs.formation.start import random_formations
 from clipswarm_gcs.formation.training_data import contour_ious

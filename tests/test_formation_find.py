@@ -20,10 +20,11 @@ from clipswarm_gcs.formation import find
 from clipswarm_gcs.formation.layout import (formation_outline, largest_dark_stretch, on_outline_share, outline_layout,
                                             search_spacing)
 from clipswarm_gcs.formation.methods import METHODS, SearchMethod, make_method
+from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.polish import SHIFTS, LayoutChoice
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers.iou import IouScorer
-from clipswarm_gcs.formation.search import SearchParams, search
+from clipswarm_gcs.formation.search import search
 from clipswarm_gcs.formation.start import initial_population, random_formations
 from clipswarm_gcs.formation.types import Formation
 
@@ -111,7 +112,7 @@ def test_paper_is_the_default_method_and_both_are_search_methods():
 
 def test_unknown_method_and_warm_start_are_one_line_naming_the_known_ones():
     with pytest.raises(UserError) as err:
-        SearchParams(method="nosuch")
+        find.find_formations(["a square"], QUIET, clip="iou", method="nosuch")
     assert str(err.value) == "unknown search method 'nosuch'; use one of: paper, race"
     with pytest.raises(UserError, match="warm start must be one of paper, extended, none, got 'some'"):
         SearchParams(warm_start="some")

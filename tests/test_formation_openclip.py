@@ -16,11 +16,12 @@ from clipswarm_gcs.cli import app
 from clipswarm_gcs.colour import BASIC, NAMED
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.colour import choose_colour
+from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers import Scorer, make_scorer
 from clipswarm_gcs.formation.scorers.iou import IouScorer
 from clipswarm_gcs.formation.scorers.openclip import ClipScorer, ImageNorm
-from clipswarm_gcs.formation.search import SearchParams, search
+from clipswarm_gcs.formation.search import search
 from clipswarm_gcs.formation.types import Formation
 
 TINY = "clipswarm-test-tiny"

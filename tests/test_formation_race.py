@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from clipswarm_gcs.formation.methods import race
+from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers.iou import IouScorer
-from clipswarm_gcs.formation.search import SearchParams, search
+from clipswarm_gcs.formation.search import search
 from clipswarm_gcs.formation.types import CANVAS
 
 PARAMS = SearchParams(method="race", robots=12, warm_start="none")

@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 from clipswarm_gcs.errors import UserError
+from clipswarm_gcs.formation.methods.paper import next_parts, onto_contour, selection_probabilities
+from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import Drawer, region_outline
 from clipswarm_gcs.formation.scorers.iou import IouScorer
-from clipswarm_gcs.formation.methods.paper import next_parts, onto_contour, selection_probabilities
-from clipswarm_gcs.formation.search import SearchParams, search, spread
+from clipswarm_gcs.formation.search import search, spread
 from clipswarm_gcs.formation.start import (WARM_SHARE, initial_population, random_formations, warm_kind,
                                            warm_start_formations)
 from clipswarm_gcs.formation.shapes import PREDEFINED, SHAPES

@@ -29,9 +29,11 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.colour import choose_colour
 from clipswarm_gcs.formation.layout import check_layout, search_spacing
+from clipswarm_gcs.formation.methods import check_method
+from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.polish import KEEP_TOLERANCE, LayoutChoice, choose_layout
 from clipswarm_gcs.formation.scorers import Scorer, make_scorer
-from clipswarm_gcs.formation.search import Iteration, SearchParams, check_prompt, search, search_budget
+from clipswarm_gcs.formation.search import Iteration, check_prompt, search, search_budget
 from clipswarm_gcs.formation.types import Formation
 
 
@@ -53,6 +55,7 @@ def find_formations(prompts: Sequence[str], console: Console, *, clip: str | Non
     check_layout(layout)
     given = {k: v for k, v in settings.items() if v is not None}
     params = SearchParams.scaled(**{"robots": vehicles, **given, "spacing": spacing})
+    check_method(params.method)
     check_method_settings(params.method, given)
     if vehicles is not None and params.robots > vehicles:
         raise UserError(f"--robots {params.robots} is more than the {vehicles} vehicles of {fleet_name}; "

@@ -21,8 +21,8 @@ import numpy as np
 from clipswarm_gcs.errors import UserError
 
 if TYPE_CHECKING:
+    from clipswarm_gcs.formation.params import SearchParams
     from clipswarm_gcs.formation.render import Drawer
-    from clipswarm_gcs.formation.search import SearchParams
 
 METHODS: dict[str, str] = {"paper": "clipswarm_gcs.formation.methods.paper",
                          "race": "clipswarm_gcs.formation.methods.race"}

@@ -18,8 +18,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import Drawer, region_outline
-from clipswarm_gcs.formation.search import SearchParams, spread
+from clipswarm_gcs.formation.search import spread
 from clipswarm_gcs.formation.start import initial_population, random_formations
 from clipswarm_gcs.formation.types import CANVAS
 

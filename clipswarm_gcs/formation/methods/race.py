@@ -31,8 +31,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import Drawer
-from clipswarm_gcs.formation.search import SearchParams, spread
+from clipswarm_gcs.formation.search import spread
 from clipswarm_gcs.formation.start import initial_population
 from clipswarm_gcs.formation.types import CANVAS
 
