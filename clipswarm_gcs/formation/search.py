@@ -208,7 +208,8 @@ def search(prompt: str, scorer: Scorer, params: SearchParams = SearchParams(), s
                                    perf_counter() - start))
             if evaluations >= budget:
                 break
-            population = method.next_population(rng, params, population, scores, on_contour, geometry)
+            population = spread(method.next_population(rng, params, population, scores, on_contour, geometry),
+                                params.spacing)
     finally:
         evaluate.close()
     return Formation(positions=best_positions, prompt=prompt, score=best_score, contour=params.contour,

@@ -46,7 +46,8 @@ class SearchMethod(Protocol):
                         scores: np.ndarray, on_contour: np.ndarray, drawer: "Drawer") -> np.ndarray:
         """(n, m, 2) formations scored `scores` (higher is better), with each robot's on-contour flag
         from its drawing (`drawer` draws as the scorer sees) -> the next (n', m, 2) population, all
-        randomness from `rng`."""
+        randomness from `rng`, inside the canvas; the loop then keeps its robots apart (`spread`), as it
+        does the first population's."""
 
 
 def check_method(name: str) -> None:

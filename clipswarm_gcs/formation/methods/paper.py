@@ -20,7 +20,6 @@ import numpy as np
 
 from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import Drawer, region_outline
-from clipswarm_gcs.formation.search import spread
 from clipswarm_gcs.formation.start import initial_population, random_formations
 from clipswarm_gcs.formation.types import CANVAS
 
@@ -98,7 +97,6 @@ def next_parts(rng: np.random.Generator, params: SearchParams, population: np.nd
     }
     for part in parts.values():
         np.clip(part, 0.0, CANVAS, out=part)
-        spread(part, params.spacing)
     return parts
 
 

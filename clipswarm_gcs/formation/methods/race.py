@@ -33,7 +33,6 @@ import numpy as np
 
 from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import Drawer
-from clipswarm_gcs.formation.search import spread
 from clipswarm_gcs.formation.start import initial_population
 from clipswarm_gcs.formation.types import CANVAS
 
@@ -87,7 +86,7 @@ class Race:
             if self.iteration % ROUND == 0 and len(self.best) > 1:
                 merged = self._halve(merged)
         self.iteration += 1
-        return self._brood(rng, params, merged)
+        return self._brood(rng, merged)
 
     def _learn(self, population: np.ndarray, scores: np.ndarray) -> list[tuple[int, np.ndarray]]:
         """Each lineage's best from its children, and the merges of its improving single-robot moves."""
@@ -111,8 +110,7 @@ class Race:
         self.best, self.best_scores = self.best[keep], self.best_scores[keep]
         return [(renumber[k], f) for k, f in merged if k in renumber]
 
-    def _brood(self, rng: np.random.Generator, params: SearchParams,
-               merged: list[tuple[int, np.ndarray]]) -> np.ndarray:
+    def _brood(self, rng: np.random.Generator, merged: list[tuple[int, np.ndarray]]) -> np.ndarray:
         """The merged children first, then moves of each lineage's best, the lineages in turn."""
         m = self.best.shape[1]
         count = BROOD - len(merged)
@@ -127,7 +125,6 @@ class Race:
         children = np.clip(parents + rng.uniform(-1, 1, parents.shape) * step[:, None, None] * moved[..., None],
                            0.0, CANVAS)
         out = np.concatenate([np.reshape([f for _, f in merged], (-1, m, 2)), children])
-        spread(np.clip(out, 0.0, CANVAS, out=out), params.spacing)
         self.lineage = np.concatenate([np.array([k for k, _ in merged], int), lineage])
         self.moves = np.concatenate([np.zeros((len(merged), m, 2)), children - parents])
         self.single = np.concatenate([np.zeros(len(merged), bool), ~few])
