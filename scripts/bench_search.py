@@ -135,6 +135,7 @@ def report(console: Console, runs: dict, methods: list[str], prompts, seeds: int
                 *[f"{m}: final" for m in others], *[f"{m} at {GOAL_MEDIAN:,}: score, paper's evals" for m in others]):
         table.add_column(col)
     counts: dict[str, list[int]] = {m: [] for m in methods}
+    missed: dict[str, int] = {m: 0 for m in methods}
     factors: dict[str, list[float]] = {m: [] for m in others}
     for prompt, _ in prompts:
         for seed in range(seeds):
@@ -143,6 +144,7 @@ def report(console: Console, runs: dict, methods: list[str], prompts, seeds: int
             for m in methods:
                 evaluations, seconds, reached = first_reach(runs[m, prompt, seed]["curve"], target)
                 counts[m].append(evaluations)
+                missed[m] += not reached
                 cells.append(f"{evaluations:,} ({seconds:.0f})" + ("" if reached else " [red]not reached[/]"))
             finals = [f"{runs[m, prompt, seed]['score']:+.4f}" for m in others]
             equal = []
@@ -155,15 +157,17 @@ def report(console: Console, runs: dict, methods: list[str], prompts, seeds: int
     console.print(table)
     for m in methods:
         median, worst = statistics.median(counts[m]), max(counts[m])
-        goal = "" if m == "paper" else (" (goal met)" if median <= GOAL_MEDIAN and worst <= GOAL_WORST
-                                        else " (goal NOT met)")
-        console.print(f"{m}: median {median:,.0f} evaluations, worst {worst:,} over {len(counts[m])} runs{goal}",
-                      highlight=False)
+        met = median <= GOAL_MEDIAN and worst <= GOAL_WORST and not missed[m]
+        goal = "" if m == "paper" else " (goal met)" if met else " (goal NOT met)"
+        console.print(f"{m}: median {median:,.0f} evaluations, worst {worst:,} over {len(counts[m])} runs, "
+                      f"{missed[m]} not reaching it{goal}", highlight=False)
     for m in others:
         ratio = np.asarray(factors[m])
         share = np.median([best_at(runs[m, p, s]["curve"], GOAL_MEDIAN) / runs["paper", p, s]["score"]
                            for p, _ in prompts for s in range(seeds)])
-        console.print(f"the paper needs {np.median(ratio):.1f}x (median; {ratio.min():.1f}x to {ratio.max():.1f}x) "
+        times = [f"{x:.1f}x" if np.isfinite(x) else "more than it spends" for x in
+                 (np.median(ratio), ratio.min(), ratio.max())]
+        console.print(f"the paper needs {times[0]} (median; {times[1]} to {times[2]}) "
                       f"the evaluations to reach {m}'s score at {GOAL_MEDIAN:,} (in {int(np.isinf(ratio).sum())} of "
                       f"{len(ratio)} runs it never does: {m} is above its final score there); {m}'s score at "
                       f"{GOAL_MEDIAN:,} is {share:.3f} of the paper's final one (median)",

@@ -25,7 +25,7 @@ CONVEX_BAR = 0.88
 def test_short_search_from_a_random_start_draws_a_triangle(params, first, margin):
     """Judged by the true shape's IoU, not by the scorer: the search must reach a triangle (first of the 32
     shapes, over the convex bar) and end beyond the best its start held (by less for race: the best of its
-    1,200 uniform formations is already a triangle at 0.884). A triangle, because random scatters' hulls are
+    800 uniform formations is already a triangle at 0.884). A triangle, because random scatters' hulls are
     already square-like (a square's IoU tops 0.9 among them)."""
     scorer = load_bundled("fp32", "cpu")
     # without a warm start the first population is exactly these uniform formations

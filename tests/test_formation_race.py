@@ -50,23 +50,20 @@ def test_lineages_never_get_worse_and_halve_every_round_down_to_one():
         alive.append(len(method.best))
         best.append(method.best_scores.max())
         assert population.shape == (race.BROOD, 12, 2) and (population >= 0).all() and (population <= CANVAS).all()
-    assert alive[0] == race.LINEAGES == 8
-    assert alive[race.ROUND - 1] == 8 and alive[race.ROUND] == 4 and alive[2 * race.ROUND] == 2
-    assert alive[3 * race.ROUND] == 1 and alive[-1] == 1
+    assert alive[0] == race.LINEAGES == 16 and alive[race.ROUND - 1] == 16
+    assert [alive[k * race.ROUND] for k in range(1, 5)] == [8, 4, 2, 1] and alive[-1] == 1
     assert all(b >= a for a, b in zip(best, best[1:]))
 
 
-def test_merge_adds_moves_of_distinct_robots_best_first():
-    moves = np.zeros((5, 4, 2))
-    moves[0, 0] = [1, 0]
-    moves[1, 1] = [0, 1]
-    moves[2, 0] = [5, 5]  # moves robot 0 again: skipped
-    moves[3, 2] = [2, 0]
-    moves[4, 3] = [0, 3]
+def test_merge_adds_up_the_best_moves_at_each_count():
+    moves = np.random.default_rng(0).normal(size=(20, 4, 2))
     sums = race.merge(moves)
-    assert len(sums) == 2  # after 2 (a MERGES count) and after all 4
-    np.testing.assert_array_equal(sums[0], moves[0] + moves[1])
-    np.testing.assert_array_equal(sums[1], moves[0] + moves[1] + moves[3] + moves[4])
+    # the sums after 2, 4, 8, 16 (MERGES) and all 20 moves: the largest three
+    assert len(sums) == race.MERGED == 3
+    for total, count in zip(sums, (8, 16, 20)):
+        np.testing.assert_allclose(total, moves[:count].sum(axis=0))
+    np.testing.assert_allclose(race.merge(moves[:3])[-1], moves[:3].sum(axis=0))  # 2, then all 3
+    assert len(race.merge(moves[:3])) == 2
     assert race.merge(moves[:1]) == []  # one move alone is already scored
 
 
@@ -78,3 +75,22 @@ def test_children_keep_the_spacing(spacing):
         gaps = np.linalg.norm(found.positions[:, None] - found.positions[None], axis=-1)
         gaps[np.diag_indices(12)] = np.inf
         assert gaps.min() >= 0.99 * spacing * np.ptp(found.positions, axis=0).max()
+
+
+def test_a_warp_moves_near_robots_together_and_leaves_far_ones():
+    # two clusters at least 90 units apart: a warp centred in one (radius at most 30) barely moves the other
+    rng = np.random.default_rng(3)
+    cluster = rng.uniform(0, 5, (6, 2))
+    formations = np.repeat(np.concatenate([cluster, cluster + 95])[None], 200, axis=0)
+    reach = rng.uniform(0.5, 4, 200)
+    moves = race.warp(rng, formations, reach)
+    size = np.linalg.norm(moves, axis=-1)
+    centre = size.argmax(axis=1)
+    for move, top, r in zip(moves, centre, reach):
+        assert (np.abs(move[top]) <= r).all()
+        # one direction for all: every move is parallel to the largest one
+        assert np.allclose(move[:, 0] * move[top, 1] - move[:, 1] * move[top, 0], 0, atol=1e-12)
+    share = size / size.max(axis=1, keepdims=True)
+    near = (np.arange(12) < 6) == (centre[:, None] < 6)
+    assert (share[~near] <= np.exp(-90**2 / (2 * race.WARP_RADII[1] ** 2))).all()
+    assert np.median(share[near]) > 0.9

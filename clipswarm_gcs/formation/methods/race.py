@@ -15,11 +15,15 @@ algorithm, as in Hyperband):
 2. Every iteration breeds `BROOD` children, shared evenly by the lineages
    alive: each moves one robot of its lineage's best (the paper's alter_best
    move) or, `FEW` of the time, two to four robots, by a step drawn
-   log-uniformly from `STEPS`. A child that beats its lineage's best replaces it.
-3. The single-robot moves that beat their parent are merged: their moves
-   together, best first, robots not moved twice (2, 4, 8 or 16 of them; the
-   largest three such merges), are scored in the next iteration. Small gains of
-   distant robots mostly add up, and one merged child is one evaluation.
+   log-uniformly from `STEPS`; `WARP` of them instead bend the formation
+   smoothly (`warp`: robots near a centre move together, so a corner or an
+   edge moves as one, which single-robot moves cannot do without first
+   passing through worse formations). A child that beats its lineage's best
+   replaces it.
+3. The moves that beat their parent are merged: their moves added up, best
+   first (2, 4, 8 or 16 of them; the largest three such merges), are scored in
+   the next iteration. Small gains mostly add up, also where two moves share
+   robots (a warp moves them all), and one merged child is one evaluation.
 4. Every `ROUND` iterations the worse half of the lineages is dropped, until
    one is left, which climbs on until the budget is spent.
 
@@ -38,20 +42,28 @@ from clipswarm_gcs.formation.types import CANVAS
 
 BUDGET = 8_000
 """Evaluations a search spends by default: a tenth of Algorithm 1 with Table 1 (80,000)."""
-FIRST = 1_200
-"""Formations in the first population (the paper's: 1,600)."""
-LINEAGES = 8
+FIRST = 800
+"""Formations in the first population (the paper's: 1,600): a tenth of the budget, as larger ones found
+no better basins for what they cost."""
+LINEAGES = 16
 """Best formations of the first population whose local searches race."""
 BROOD = 128
 """Children scored per iteration (two scorer batches of 64), shared by the lineages alive."""
-ROUND = 12
-"""Iterations between two halvings of the lineages: with 8 lineages the last one is alone from iteration 37."""
+ROUND = 7
+"""Iterations between two halvings of the lineages: with 16 lineages the last one is alone from iteration 29
+(4,384 evaluations), so almost half the default budget climbs the best basin."""
 STEPS = (0.5, 3.0)
 """Smallest and largest move per coordinate, canvas units (the paper's lim: 2), drawn log-uniformly."""
 FEW = 0.3
-"""Share of the children with two to four robots moved rather than one."""
+"""Share of the children moved robot by robot that move two to four robots rather than one."""
+WARP = 0.4
+"""Share of the children bent by a smooth warp rather than moved robot by robot."""
+WARP_RADII = (3.0, 30.0)
+"""Smallest and largest radius of a warp's Gaussian falloff, canvas units, drawn log-uniformly."""
+WARP_GAIN = 2.5
+"""A warp's largest move at its centre, per coordinate, in steps."""
 MERGES = (2, 4, 8, 16)
-"""How many improving single-robot moves a merged child takes together."""
+"""How many improving moves a merged child adds up."""
 MERGED = 3
 """Merged children per lineage and iteration at most (the largest merges)."""
 
@@ -67,7 +79,7 @@ class Race:
         self.iteration = 0
         self.lineage = np.empty(0, int)  # the lineage each child of the last brood belongs to
         self.moves = np.empty((0, 0, 2))  # each child's move from its lineage's best; zero for merged ones
-        self.single = np.empty(0, bool)  # each child moved one robot
+        self.merged = np.empty(0, bool)  # each child is a merge of moves, already counted
 
     def budget(self, params: SearchParams) -> int:
         return BUDGET
@@ -89,15 +101,16 @@ class Race:
         return self._brood(rng, merged)
 
     def _learn(self, population: np.ndarray, scores: np.ndarray) -> list[tuple[int, np.ndarray]]:
-        """Each lineage's best from its children, and the merges of its improving single-robot moves."""
+        """Each lineage's best from its children, and the merges of its improving moves."""
         merged = []
         for k in range(len(self.best)):
             rows = np.flatnonzero(self.lineage == k)
             if not len(rows):
                 continue
             parent, parent_score = self.best[k].copy(), self.best_scores[k]
-            better = rows[(scores[rows] > parent_score) & self.single[rows]]
-            merged += [(k, parent + move) for move in merge(self.moves[better[np.argsort(-scores[better])]])]
+            better = rows[(scores[rows] > parent_score) & ~self.merged[rows]]
+            merged += [(k, np.clip(parent + move, 0.0, CANVAS))
+                       for move in merge(self.moves[better[np.argsort(-scores[better])]])]
             top = rows[np.argmax(scores[rows])]
             if scores[top] > parent_score:
                 self.best[k], self.best_scores[k] = population[top], scores[top]
@@ -122,30 +135,35 @@ class Race:
         for row in np.flatnonzero(few):
             moved[row, rng.choice(m, size=rng.integers(2, 5), replace=False)] = True
         parents = self.best[lineage]
-        children = np.clip(parents + rng.uniform(-1, 1, parents.shape) * step[:, None, None] * moved[..., None],
-                           0.0, CANVAS)
+        moves = rng.uniform(-1, 1, parents.shape) * step[:, None, None] * moved[..., None]
+        bent = rng.random(count) < WARP
+        moves[bent] = warp(rng, parents[bent], WARP_GAIN * step[bent])
+        children = np.clip(parents + moves, 0.0, CANVAS)
         out = np.concatenate([np.reshape([f for _, f in merged], (-1, m, 2)), children])
         self.lineage = np.concatenate([np.array([k for k, _ in merged], int), lineage])
         self.moves = np.concatenate([np.zeros((len(merged), m, 2)), children - parents])
-        self.single = np.concatenate([np.zeros(len(merged), bool), ~few])
+        self.merged = np.concatenate([np.ones(len(merged), bool), np.zeros(count, bool)])
         return out
 
 
+def warp(rng: np.random.Generator, formations: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """(k, m, 2) moves bending each formation smoothly: every robot moves by one vector, at most `reach` per
+    coordinate, times a Gaussian of its distance to a centre robot (radius drawn log-uniformly from
+    `WARP_RADII`), so near robots move together and far ones stay."""
+    k, m, _ = formations.shape
+    centre = formations[np.arange(k), rng.integers(m, size=k)]
+    radius = np.exp(rng.uniform(*np.log(WARP_RADII), k))
+    vector = rng.uniform(-1, 1, (k, 2)) * reach[:, None]
+    falloff = np.exp(-((formations - centre[:, None]) ** 2).sum(-1) / (2 * radius[:, None] ** 2))
+    return falloff[..., None] * vector[:, None]
+
+
 def merge(moves: np.ndarray) -> list[np.ndarray]:
-    """Improving single-robot moves (best first) added up, skipping any that moves a robot already moved: the
-    sums after the `MERGES` counts reached (and after all of them), the largest `MERGED`."""
-    total, used, sums = np.zeros(moves.shape[1:]), np.zeros(moves.shape[1], bool), []
-    taken = 0
-    for move in moves:
-        robots = np.abs(move).sum(axis=1) > 0
-        if (used & robots).any():
-            continue
-        total, used, taken = total + move, used | robots, taken + 1
-        if taken in MERGES:
-            sums.append(total)
-    if taken >= 2 and taken not in MERGES:
-        sums.append(total)
-    return sums[-MERGED:]
+    """Improving moves (best first) added up: the sums after the `MERGES` counts (and after all of them, if
+    more than one), the largest `MERGED`."""
+    sums = np.cumsum(moves, axis=0)
+    counts = [c for c in MERGES if c < len(moves)] + ([len(moves)] if len(moves) >= 2 else [])
+    return [sums[c - 1] for c in counts][-MERGED:]
 
 
 METHOD = Race
