@@ -18,6 +18,7 @@ root of the area the outline encloses, so they compare across sizes.
 
 from __future__ import annotations
 
+import functools
 from typing import Sequence
 
 import cv2
@@ -26,8 +27,8 @@ from scipy.spatial import cKDTree
 
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.render import ContourKind, Drawer, region_outline
-from clipswarm_gcs.formation.shapes import SHAPES
-from clipswarm_gcs.formation.training_data import contour_ious
+from clipswarm_gcs.formation.shapes import SHAPES, polygon_mask
+from clipswarm_gcs.formation.training_data import JUDGE_EXTENT, JUDGE_RES, normalized_contour_mask
 from clipswarm_gcs.formation.types import Formation
 
 OUTLINE_PIXELS = 1024
@@ -55,6 +56,8 @@ SETTLE_ROUNDS = 3
 """Most rounds of re-placing the robots on the outline they draw (`outline_layout`)."""
 FILL_SHRINK = 0.97
 """Each try of the interior fill shrinks the hexagonal lattice's pitch by this factor."""
+FINE_JUDGE = 4
+"""How much finer than the evaluation's judge `true_shape_iou` rasterises (see there)."""
 LAYOUTS: tuple[str, ...] = ("outline", "found")
 """`--layout`: re-place the robots along the contour found (`polish.choose_layout`), or keep the search's
 formation."""
@@ -173,8 +176,25 @@ def _least_distance(points: np.ndarray) -> float:
 # --------------------------------------------------------------------------- metrics
 
 def true_shape_iou(positions: np.ndarray, shape: str, contour: ContourKind = "hull") -> float:
-    """IoU of the formation's drawn contour with the vocabulary shape, equal area and upright (the evaluation's judge)."""
-    return float(contour_ious(np.asarray(positions, float)[None], contour)[0, list(SHAPES).index(shape)])
+    """IoU of the formation's contour with the vocabulary shape, equal area and upright: the evaluation's judge
+    (`training_data.contour_ious`) on a grid `FINE_JUDGE` times finer.
+
+    The judge's own grid (`JUDGE_RES`) reads one polygon differently by the
+    robots it passes through: the same hull with 20 more robots placed on its
+    edges moves its IoU by 0.0035 (standard deviation, up to 0.016, over the
+    bench's 42 hull formations), as much as laying lights evenly on it changes.
+    At 4x that is 0.0009 (at most 0.003), so found and re-laid formations
+    compare on their shapes.
+    """
+    res = JUDGE_RES * FINE_JUDGE
+    mask = normalized_contour_mask(np.asarray(positions, float), contour, res, trace=256 * FINE_JUDGE)
+    truth = _fine_shape_mask(shape)
+    return float((mask & truth).sum() / max((mask | truth).sum(), 1))
+
+
+@functools.cache
+def _fine_shape_mask(shape: str) -> np.ndarray:
+    return polygon_mask(SHAPES[shape].polygon, JUDGE_RES * FINE_JUDGE, JUDGE_EXTENT)
 
 
 def _on_outline(positions: np.ndarray, loops: list[np.ndarray], tol: float) -> tuple[np.ndarray, np.ndarray,

@@ -102,24 +102,25 @@ MIN_IOU = np.array([POSITIVE_IOU if s.convex else CONCAVE_IOU for s in SHAPES.va
 """The IoU a drawing needs with a shape to be labelled as that shape."""
 
 
-def normalized_contour_mask(points: np.ndarray, kind: ContourKind) -> np.ndarray:
+def normalized_contour_mask(points: np.ndarray, kind: ContourKind, res: int = JUDGE_RES,
+                            trace: int = 256) -> np.ndarray:
     """The region a formation's contour encloses, centred on its centroid and scaled to area 1 (y up).
 
     `points` is one formation (m, 2) in any units; the result is rasterised like
-    `shapes.polygon_mask(..., JUDGE_RES, JUDGE_EXTENT)` so the two compare directly.
+    `shapes.polygon_mask(..., res, JUDGE_EXTENT)` so the two compare directly.
+    The centroid and area come from the region traced on a `trace` x `trace` grid.
     """
     span = float(np.ptp(points, axis=0).max()) or 1.0
-    res = 256
-    px = (points - points.min(axis=0)) / span * (res - 9) + 4
-    px[:, 1] = res - 1 - px[:, 1]
-    region = region_outline(px, res, kind)[0]
+    px = (points - points.min(axis=0)) / span * (trace - 9) + 4
+    px[:, 1] = trace - 1 - px[:, 1]
+    region = region_outline(px, trace, kind)[0]
     mom = cv2.moments(region, binaryImage=True)
     if mom["m00"] < 1:
-        return np.zeros((JUDGE_RES, JUDGE_RES), bool)
+        return np.zeros((res, res), bool)
     centre = np.array([mom["m10"], mom["m01"]]) / mom["m00"]
     q = (px - centre) / np.sqrt(mom["m00"])
     q[:, 1] = -q[:, 1]
-    return contour_mask(q, kind, JUDGE_RES, JUDGE_EXTENT)
+    return contour_mask(q, kind, res, JUDGE_EXTENT)
 
 
 def contour_ious(formations: np.ndarray, kind: ContourKind) -> np.ndarray:
