@@ -197,6 +197,32 @@ def _fine_shape_mask(shape: str) -> np.ndarray:
     return polygon_mask(SHAPES[shape].polygon, JUDGE_RES * FINE_JUDGE, JUDGE_EXTENT)
 
 
+def shape_distance(a: Outline, b: Outline) -> float:
+    """1 - IoU of two outlines' regions, each centred on its centroid and scaled to area 1 (turns count):
+    how far apart their shapes are as `true_shape_iou` sees shapes, on its grid. IoU's complement is a
+    metric, so two outlines this far apart differ by at most this in IoU with any third shape."""
+    ma, mb = _normalised_region(_loops(a)), _normalised_region(_loops(b))
+    return 1.0 - float((ma & mb).sum() / max((ma | mb).sum(), 1))
+
+
+def _normalised_region(loops: list[np.ndarray]) -> np.ndarray:
+    res, areas = JUDGE_RES * FINE_JUDGE, np.array([_area(loop) for loop in loops])
+    centroids = np.array([_centroid(loop) for loop in loops])
+    centre, scale = areas @ centroids / areas.sum(), 1.0 / np.sqrt(areas.sum())
+    region = np.zeros((res, res), np.uint8)
+    for loop in loops:
+        px = ((loop - centre) * scale + JUDGE_EXTENT) / (2 * JUDGE_EXTENT) * res
+        px[:, 1] = res - px[:, 1]
+        cv2.fillPoly(region, [np.round(px * 16).astype(np.int32)], 1, shift=4)
+    return region.astype(bool)
+
+
+def _centroid(loop: np.ndarray) -> np.ndarray:
+    x, y = loop.T
+    cross = x * np.roll(y, -1) - np.roll(x, -1) * y
+    return np.array([(x + np.roll(x, -1)) @ cross, (y + np.roll(y, -1)) @ cross]) / (3 * cross.sum())
+
+
 def _on_outline(positions: np.ndarray, loops: list[np.ndarray], tol: float) -> tuple[np.ndarray, np.ndarray,
                                                                                    np.ndarray]:
     """(robot lights the outline, index of its nearest loop, arc length there) for every robot."""

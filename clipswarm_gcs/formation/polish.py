@@ -24,10 +24,10 @@ fair to it, and neither touches the lights' even spacing:
   on the moved outline by `outline_layout`'s rules (`layout.lay_on_outline`).
   The best try so far is the next start; the step shrinks after a batch that
   finds nothing better; it stops at the target score, the budget or the least
-  step. Corner moves are small and, size and centre aside, no point of the
-  outline may end up more than `DRIFT` from the found outline, so a polish
-  tunes the outline, it does not draw another one (the eval's true-shape IoU
-  checks that it did not).
+  step. Corner moves are small and, size and place aside, the outline's shape
+  may get no further than `SHAPE_DRIFT` (1 - IoU) from the found one, so a
+  polish tunes the outline, it does not draw another one: no true shape's IoU
+  can fall by more.
 
 `choose_layout` keeps the polished even layout when its steady score is no more
 than `KEEP_TOLERANCE` below the found formation's.
@@ -41,9 +41,8 @@ from typing import Literal
 
 import numpy as np
 
-from clipswarm_gcs.formation.layout import (LayoutError, arc_lengths, distance_to_outline, formation_outline,
-                                            lay_on_outline, outline_corners, outline_layout, outline_unit,
-                                            points_along)
+from clipswarm_gcs.formation.layout import (LayoutError, arc_lengths, formation_outline, lay_on_outline,
+                                            outline_corners, outline_layout, outline_unit, shape_distance)
 from clipswarm_gcs.formation.render import ContourKind, Drawer
 from clipswarm_gcs.formation.scorers import Scorer
 from clipswarm_gcs.formation.types import CANVAS, Formation
@@ -69,16 +68,17 @@ SHRINK = 0.9
 """The step shrinks by this after a batch that improves nothing."""
 LEAST_STEP = 0.003
 """Below this step a move shifts a corner by a fraction of a pixel of the scorer's drawing: the polish stops."""
-DRIFT = 0.015
-"""Most any point of the outline may end up from the found outline once both have the same size and centre,
-in sqrt-area units (about 0.7 canvas units on a 70-unit diamond, under a pixel of the bundled scorer's
-drawing): a polish tunes the outline's shape, it does not redraw it. Its size and place on the canvas are
-free (the planner scales a formation to the show's size, so the sky shows the same), and the bundled
-scorer's lights drawing cares for them: a 70-robot diamond's even layout scored 0.2 higher at another size.
-At 0.03 a polished square's true-shape IoU fell by up to 0.027 (the bundled scorer rates a slightly
-skewed square higher); at 0.015 no polished formation of the eval fell by more than 0.008."""
-DRIFT_SAMPLES = 400
-"""Points along a moved outline at which its drift is measured: under a pixel apart on the scorer's drawing."""
+SHAPE_DRIFT = 0.003
+"""Most a polished outline's shape may get from the found one's (`layout.shape_distance`, 1 - IoU of the
+two centred and scaled to area 1): so no true shape's IoU can fall by more, which is `true_shape_iou`'s
+resolution (one hull reads up to 0.003 apart from itself by the robots on its edges). A polish tunes the
+outline's shape, it does not redraw it. Its size and place on the canvas are free (the planner scales a
+formation to the show's size, so the sky shows the same), and the bundled scorer's lights drawing cares
+for them: a 70-robot diamond's even layout scored 0.2 higher at another size. A bound on how far any point
+moves (0.015 square-root-area units) let the scorer's preference for a slightly skewed triangle cost its
+true-shape IoU 0.014, and kept the even layout in 12 of the eval's 20 runs (9 at this bound). It is measured
+on the moved outline, not the one its lights draw once laid: lights re-laid on an alpha outline blunt its
+notches a little on their own, which is `outline_layout`'s doing, not the polish's."""
 MOVED = (1, 2, 3)
 """How many corners one try moves, drawn evenly."""
 WHOLE = 0.25
@@ -122,11 +122,11 @@ def polish_layout(laid: np.ndarray, laid_score: float, score: Score, contour: Co
     `laid_score` is `laid`'s own score: the polish never returns less, and
     nothing is scored when it reaches `target` already. It stops as soon as a
     try reaches `target`, after `budget` tries, or when the step is below
-    `LEAST_STEP`. A try whose moved outline gets more than `DRIFT` from
-    `laid`'s is not laid, scored or counted. `spacing` (canvas units) holds as a
-    share of the formation's span: an outline scaled larger keeps its robots
-    proportionally further apart. Deterministic given `seed` and a
-    deterministic `score`.
+    `LEAST_STEP`. A try whose moved outline's shape gets further than
+    `SHAPE_DRIFT` from `laid`'s is not laid, scored or counted. `spacing`
+    (canvas units) holds as a share of the formation's span: an outline scaled
+    larger keeps its robots proportionally further apart. Deterministic given
+    `seed` and a deterministic `score`.
     """
     rng = np.random.default_rng(seed)
     robots, span = len(laid), float(np.ptp(laid, axis=0).max())
@@ -140,7 +140,7 @@ def polish_layout(laid: np.ndarray, laid_score: float, score: Score, contour: Co
         for _ in range(BATCH):
             moved = (_moved_whole(loops, rng, step) if rng.random() < WHOLE
                      else _moved_corners(loops, corners, rng, step * unit))
-            if _drift(moved, start) > DRIFT * unit:
+            if shape_distance(moved, start) > SHAPE_DRIFT:
                 continue
             try:
                 tries.append(lay_on_outline(moved, robots, contour, spacing * _span(moved) / span))
@@ -185,19 +185,6 @@ def _moved_whole(loops: list[np.ndarray], rng: np.random.Generator, step: float)
     centre, span = _centre(loops), _span(loops)
     scale, shift = 1.0 + rng.normal(0.0, step), rng.normal(0.0, step * span, 2)
     return [np.clip(centre + (loop - centre) * scale + shift, 0.0, CANVAS) for loop in loops]
-
-
-def _drift(moved: list[np.ndarray], start: list[np.ndarray]) -> float:
-    """How far a moved outline's shape gets from the found one's (canvas units): scaled to the same area
-    and centred on it, at its vertices and sampled along its edges, since a corner slid along one edge turns
-    the next edge inwards.
-
-    It is the moved outline, not the one its lights draw once settled: lights re-laid on an alpha outline
-    blunt its notches a little on their own (0.04 sqrt-area units for the eval's star, with no move at all),
-    which is `outline_layout`'s doing, not the polish's, and would reject every try."""
-    points = np.vstack([*moved, points_along(moved, DRIFT_SAMPLES)])
-    (c0, c1), scale = (_centre(loops) for loops in (moved, start)), outline_unit(start) / outline_unit(moved)
-    return float(distance_to_outline(c1 + (points - c0) * scale, start).max())
 
 
 def _centre(loops: list[np.ndarray]) -> np.ndarray:
