@@ -7,7 +7,7 @@ import pytest
 
 from clipswarm_gcs.formation.layout import (EVEN_STRETCH, formation_outline, largest_dark_stretch,
                                             on_outline_share, outline_layout, search_spacing, shape_distance,
-                                            true_shape_iou)
+                                            shape_region, true_shape_iou)
 from clipswarm_gcs.formation.polish import (BUDGET, KEEP_TOLERANCE, SHAPE_DRIFT, SHIFTS, choose_layout, polish_layout,
                                             steady_score)
 from clipswarm_gcs.formation.render import Drawer, region_outline
@@ -75,9 +75,10 @@ def test_the_true_shape_iou_reads_one_polygon_alike_whatever_robots_it_passes_th
 
 def test_shape_distance_ignores_size_and_place_and_sees_proportions():
     square = np.array([[0, 0], [10, 0], [10, 10], [0, 10]], float)
-    assert shape_distance([square], [square * 3.7 + [20, 5]]) < 0.002
+    assert shape_distance(shape_region([square]), shape_region([square * 3.7 + [20, 5]])) < 0.002
     flat = square * [1.118, 0.8944]  # the same area, a fifth flatter: IoU 0.894 / 1.106 with the square
-    assert shape_distance([square], [flat]) == pytest.approx(1 - 0.8944 / 1.1056, abs=0.005)
+    assert shape_distance(shape_region([square]), shape_region([flat])) == pytest.approx(1 - 0.8944 / 1.1056,
+                                                                                        abs=0.005)
 
 
 def test_robots_inside_move_onto_the_outline_evenly_corners_kept_shape_unchanged():
@@ -250,7 +251,7 @@ def test_the_polish_raises_the_score_and_its_lights_stay_even_on_their_outline_n
     assert on_outline_share(polished.positions, own) == 1.0
     assert largest_dark_stretch(polished.positions, own) <= EVEN_STRETCH
     # size and place are free; the shape stays within the drift (the lights' own outline, a hair inside the moved one)
-    assert shape_distance(own, formation_outline(laid, "hull")) <= SHAPE_DRIFT + 0.002
+    assert shape_distance(shape_region(own), shape_region(formation_outline(laid, "hull"))) <= SHAPE_DRIFT + 0.002
     again = polish_layout(laid, start, score, "hull", 0.0, target=1.0, seed=3, budget=96)
     np.testing.assert_array_equal(again.positions, polished.positions)
 

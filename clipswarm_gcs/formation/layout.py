@@ -197,15 +197,10 @@ def _fine_shape_mask(shape: str) -> np.ndarray:
     return polygon_mask(SHAPES[shape].polygon, JUDGE_RES * FINE_JUDGE, JUDGE_EXTENT)
 
 
-def shape_distance(a: Outline, b: Outline) -> float:
-    """1 - IoU of two outlines' regions, each centred on its centroid and scaled to area 1 (turns count):
-    how far apart their shapes are as `true_shape_iou` sees shapes, on its grid. IoU's complement is a
-    metric, so two outlines this far apart differ by at most this in IoU with any third shape."""
-    ma, mb = _normalised_region(_loops(a)), _normalised_region(_loops(b))
-    return 1.0 - float((ma & mb).sum() / max((ma | mb).sum(), 1))
-
-
-def _normalised_region(loops: list[np.ndarray]) -> np.ndarray:
+def shape_region(outline: Outline) -> np.ndarray:
+    """The region an outline encloses, centred on its centroid and scaled to area 1 (turns count), on
+    `true_shape_iou`'s grid: its shape alone, to compare by `shape_distance`."""
+    loops = _loops(outline)
     res, areas = JUDGE_RES * FINE_JUDGE, np.array([_area(loop) for loop in loops])
     centroids = np.array([_centroid(loop) for loop in loops])
     centre, scale = areas @ centroids / areas.sum(), 1.0 / np.sqrt(areas.sum())
@@ -215,6 +210,13 @@ def _normalised_region(loops: list[np.ndarray]) -> np.ndarray:
         px[:, 1] = res - px[:, 1]
         cv2.fillPoly(region, [np.round(px * 16).astype(np.int32)], 1, shift=4)
     return region.astype(bool)
+
+
+def shape_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """1 - IoU of two `shape_region`s: how far apart two outlines' shapes are as `true_shape_iou` sees
+    shapes. IoU's complement is a metric, so two outlines this far apart differ by at most this in IoU with
+    any third shape."""
+    return 1.0 - float((a & b).sum() / max((a | b).sum(), 1))
 
 
 def _centroid(loop: np.ndarray) -> np.ndarray:

@@ -42,7 +42,8 @@ from typing import Literal
 import numpy as np
 
 from clipswarm_gcs.formation.layout import (LayoutError, arc_lengths, formation_outline, lay_on_outline,
-                                            outline_corners, outline_layout, outline_unit, shape_distance)
+                                            outline_corners, outline_layout, outline_unit, shape_distance,
+                                            shape_region)
 from clipswarm_gcs.formation.render import ContourKind, Drawer
 from clipswarm_gcs.formation.scorers import Scorer
 from clipswarm_gcs.formation.types import CANVAS, Formation
@@ -131,7 +132,7 @@ def polish_layout(laid: np.ndarray, laid_score: float, score: Score, contour: Co
     rng = np.random.default_rng(seed)
     robots, span = len(laid), float(np.ptp(laid, axis=0).max())
     start = formation_outline(laid, contour)
-    unit = outline_unit(start)
+    unit, shape = outline_unit(start), shape_region(start)
     best, best_score, used, step = np.asarray(laid, float), float(laid_score), 0, STEP
     while best_score < target and used + BATCH <= budget and step >= LEAST_STEP:
         loops = formation_outline(best, contour)
@@ -140,7 +141,7 @@ def polish_layout(laid: np.ndarray, laid_score: float, score: Score, contour: Co
         for _ in range(BATCH):
             moved = (_moved_whole(loops, rng, step) if rng.random() < WHOLE
                      else _moved_corners(loops, corners, rng, step * unit))
-            if shape_distance(moved, start) > SHAPE_DRIFT:
+            if shape_distance(shape_region(moved), shape) > SHAPE_DRIFT:
                 continue
             try:
                 tries.append(lay_on_outline(moved, robots, contour, spacing * _span(moved) / span))
