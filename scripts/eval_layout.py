@@ -41,8 +41,8 @@ import torch
 
 from eval_formations import PROMPTS
 from clipswarm_gcs.fleet_file import FleetConfig
-from clipswarm_gcs.formation.layout import (EVEN_STRETCH, formation_outline, largest_dark_stretch, on_outline_share,
-                                            search_spacing, true_shape_iou)
+from clipswarm_gcs.formation.layout import (EVEN_STRETCH, IOU_RESOLUTION, formation_outline, largest_dark_stretch,
+                                            on_outline_share, search_spacing, true_shape_iou)
 from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.polish import LayoutChoice, choose_layout
 from clipswarm_gcs.formation.render import DRAWINGS
@@ -54,9 +54,6 @@ from clipswarm_gcs.planning.geometry import required_spacing
 DEMO_ROBOTS = 8
 """The demo fleet's vehicles (`FleetConfig.demo()`), the robots of `make demo`'s "a diamond"."""
 NAN3 = (float("nan"),) * 3
-IOU_RESOLUTION = 0.003
-"""IoU differences this small are `true_shape_iou`'s raster, not the shape: one hull with 20 more robots on
-its edges reads up to 0.003 apart from itself (0.0009 standard deviation, the bench's 42 hull formations)."""
 
 
 def measure(positions: np.ndarray, contour: str, shape: str) -> tuple[float, float, float]:

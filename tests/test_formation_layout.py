@@ -13,6 +13,7 @@ from clipswarm_gcs.formation.polish import (BUDGET, KEEP_TOLERANCE, SHAPE_DRIFT,
 from clipswarm_gcs.formation.render import Drawer, region_outline
 from clipswarm_gcs.formation.scorers.iou import IouScorer
 from clipswarm_gcs.formation.shapes import SHAPES, interior_points, perimeter_points, place
+from clipswarm_gcs.formation.training_data import contour_ious
 from clipswarm_gcs.formation.types import CANVAS, Formation
 
 CENTRE = np.full(2, CANVAS / 2)
@@ -58,15 +59,13 @@ def test_metrics_of_known_formations():
 def test_the_true_shape_iou_reads_one_polygon_alike_whatever_robots_it_passes_through():
     """One hull with 20 more robots on its edges, 12 times: the judge's own grid reads it 0.007-0.015 apart
     (range), `true_shape_iou` (4x finer) 0.002-0.005, so lights re-laid on an outline compare on shape."""
-    from clipswarm_gcs.formation.training_data import contour_ious
-    from clipswarm_gcs.formation.shapes import SHAPES as S
     rng = np.random.default_rng(3)
-    hull = place(S["triangle"].polygon @ np.array([[1.0, 0.1], [-0.1, 1.0]]) * [1.0, 0.9], 0.7 * CANVAS, CENTRE)
+    hull = place(SHAPES["triangle"].polygon @ np.array([[1.0, 0.1], [-0.1, 1.0]]) * [1.0, 0.9], 0.7 * CANVAS, CENTRE)
     coarse, fine = [], []
     for _ in range(12):
         i, t = rng.integers(3, size=20), rng.uniform(0.05, 0.95, (20, 1))
         lit = np.vstack([hull, hull[i] + t * (np.roll(hull, -1, 0)[i] - hull[i])])
-        coarse.append(contour_ious(lit[None], "hull")[0, list(S).index("triangle")])
+        coarse.append(contour_ious(lit[None], "hull")[0, list(SHAPES).index("triangle")])
         fine.append(true_shape_iou(lit, "triangle"))
     assert np.ptp(fine) < 0.006
     assert np.ptp(fine) < np.ptp(coarse) / 2

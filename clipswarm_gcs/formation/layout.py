@@ -58,6 +58,9 @@ FILL_SHRINK = 0.97
 """Each try of the interior fill shrinks the hexagonal lattice's pitch by this factor."""
 FINE_JUDGE = 4
 """How much finer than the evaluation's judge `true_shape_iou` rasterises (see there)."""
+IOU_RESOLUTION = 0.003
+"""IoU differences this small are `true_shape_iou`'s raster, not the shape: one hull with 20 more robots on
+its edges reads up to 0.003 apart from itself (0.0009 standard deviation, the bench's 42 hull formations)."""
 LAYOUTS: tuple[str, ...] = ("outline", "found")
 """`--layout`: re-place the robots along the contour found (`polish.choose_layout`), or keep the search's
 formation."""
@@ -183,13 +186,12 @@ def true_shape_iou(positions: np.ndarray, shape: str, contour: ContourKind = "hu
     robots it passes through: the same hull with 20 more robots placed on its
     edges moves its IoU by 0.0035 (standard deviation, up to 0.016, over the
     bench's 42 hull formations), as much as laying lights evenly on it changes.
-    At 4x that is 0.0009 (at most 0.003), so found and re-laid formations
-    compare on their shapes.
+    At 4x that is 0.0009 (at most `IOU_RESOLUTION`), so found and re-laid
+    formations compare on their shapes.
     """
     res = JUDGE_RES * FINE_JUDGE
     mask = normalized_contour_mask(np.asarray(positions, float), contour, res, trace=256 * FINE_JUDGE)
-    truth = _fine_shape_mask(shape)
-    return float((mask & truth).sum() / max((mask | truth).sum(), 1))
+    return 1.0 - shape_distance(mask, _fine_shape_mask(shape))
 
 
 @functools.cache
@@ -213,9 +215,9 @@ def shape_region(outline: Outline) -> np.ndarray:
 
 
 def shape_distance(a: np.ndarray, b: np.ndarray) -> float:
-    """1 - IoU of two `shape_region`s: how far apart two outlines' shapes are as `true_shape_iou` sees
-    shapes. IoU's complement is a metric, so two outlines this far apart differ by at most this in IoU with
-    any third shape."""
+    """1 - IoU of two `shape_region`s (or any two masks of one grid): how far apart two outlines' shapes
+    are as `true_shape_iou` sees shapes. IoU's complement is a metric, so two outlines this far apart
+    differ by at most this in IoU with any third shape."""
     return 1.0 - float((a & b).sum() / max((a | b).sum(), 1))
 
 

@@ -41,9 +41,9 @@ from typing import Literal
 
 import numpy as np
 
-from clipswarm_gcs.formation.layout import (LayoutError, arc_lengths, formation_outline, lay_on_outline,
-                                            outline_corners, outline_layout, outline_unit, shape_distance,
-                                            shape_region)
+from clipswarm_gcs.formation.layout import (IOU_RESOLUTION, LayoutError, arc_lengths, formation_outline,
+                                            lay_on_outline, outline_corners, outline_layout, outline_unit,
+                                            shape_distance, shape_region)
 from clipswarm_gcs.formation.render import ContourKind, Drawer
 from clipswarm_gcs.formation.scorers import Scorer
 from clipswarm_gcs.formation.types import CANVAS, Formation
@@ -69,10 +69,10 @@ SHRINK = 0.9
 """The step shrinks by this after a batch that improves nothing."""
 LEAST_STEP = 0.003
 """Below this step a move shifts a corner by a fraction of a pixel of the scorer's drawing: the polish stops."""
-SHAPE_DRIFT = 0.003
+SHAPE_DRIFT = IOU_RESOLUTION
 """Most a polished outline's shape may get from the found one's (`layout.shape_distance`, 1 - IoU of the
-two centred and scaled to area 1): so no true shape's IoU can fall by more, which is `true_shape_iou`'s
-resolution (one hull reads up to 0.003 apart from itself by the robots on its edges). A polish tunes the
+two centred and scaled to area 1): so no true shape's IoU can fall by more than `true_shape_iou` can
+resolve (0.003: one hull reads that far apart from itself by the robots on its edges). A polish tunes the
 outline's shape, it does not redraw it. Its size and place on the canvas are free (the planner scales a
 formation to the show's size, so the sky shows the same), and the bundled scorer's lights drawing cares
 for them: a 70-robot diamond's even layout scored 0.2 higher at another size. A bound on how far any point
