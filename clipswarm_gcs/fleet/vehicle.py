@@ -33,6 +33,11 @@ RESEND_UNANSWERED = 2
 own tries go missing now and then (20 % loss each way: about 5 % of commands, so a flight of five
 vehicles lost one in three), and every command sent here asks for a state (armed, a mode, a
 parameter value) that the vehicle may already be in: asking again does no harm."""
+UNANSWERED_RESULTS = ("TIMEOUT", "PARAMETER_ERROR")
+"""MAVSDK results that mean no answer came. A parameter set (`set_takeoff_altitude`) whose PARAM_VALUE never
+came back is reported as PARAMETER_ERROR, not TIMEOUT: at 20 % loss each way it failed a flight's takeoff
+once in a few runs of `test_twenty_percent_packet_loss_still_flies_the_show`. A real refusal fails the same
+way after the resends."""
 
 
 class CommandFailed(Exception):
@@ -284,7 +289,7 @@ class Vehicle:
             await asyncio.wait_for(call(), timeout)
         except (ActionError, OffboardError, MavlinkDirectError) as err:
             result = err.result.name
-            raise CommandFailed(self.sysid, name, result, unanswered=result == "TIMEOUT") from None
+            raise CommandFailed(self.sysid, name, result, unanswered=result in UNANSWERED_RESULTS) from None
         except asyncio.TimeoutError:
             raise CommandFailed(self.sysid, name, f"no answer in {timeout:.0f} s", unanswered=True) from None
 
