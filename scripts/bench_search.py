@@ -14,15 +14,17 @@ and its final score. A run that never reaches it counts as its whole budget
 and is marked. The summary line gives the median and worst of the counts
 over all runs against the issue's goal (median <= 8,000, none above 20,000).
 
-Runs are cached in `--cache` (JSON, one entry per method, prompt, seed and
-settings), so the paper's runs (about 80 s each on a 2-core AMX Xeon in bf16)
-are paid once; `--fresh` ignores the cache. `--figure` plots best score
+Runs are cached in `--cache` (JSON, one entry per method, prompt, seed,
+settings and model weights), so the paper's runs (about 80 s each on a 2-core AMX Xeon in bf16)
+are paid once; `--fresh` ignores the cache (needed after a change to the search
+or the drawing). `--figure` plots best score
 against evaluations, one panel per prompt.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import platform
 import statistics
@@ -36,7 +38,7 @@ from rich.table import Table
 
 from eval_formations import PROMPTS
 from clipswarm_gcs.formation.params import SearchParams
-from clipswarm_gcs.formation.scorers.bundled import load_bundled
+from clipswarm_gcs.formation.scorers.bundled import WEIGHTS_PATH, load_bundled
 from clipswarm_gcs.formation.search import Iteration, search
 
 GOAL_MEDIAN, GOAL_WORST = 8_000, 20_000
@@ -98,6 +100,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     methods = list(dict.fromkeys(SearchParams().method if m == "default" else m for m in args.methods))
     scorer = load_bundled(args.precision, "cpu")
+    weights = hashlib.sha256(WEIGHTS_PATH.read_bytes()).hexdigest()[:12]  # a retrained model's runs are new runs
     cache = json.loads(args.cache.read_text()) if args.cache.exists() and not args.fresh else {}
     for extra in args.also_read:
         cache = {**json.loads(extra.read_text()), **cache}
@@ -109,7 +112,7 @@ def main() -> None:
     for prompt, contour in prompts:
         for seed in range(args.seeds):
             for method in methods:
-                settings = {"robots": args.robots, "contour": contour, "precision": scorer.precision,
+                settings = {"robots": args.robots, "contour": contour, "precision": scorer.precision, "weights": weights,
                             **({} if method == "paper" else {"budget": args.budget})}
                 key = run_key(method, prompt, seed, settings)
                 if key not in cache:

@@ -94,3 +94,20 @@ def test_a_warp_moves_near_robots_together_and_leaves_far_ones():
     near = (np.arange(12) < 6) == (centre[:, None] < 6)
     assert (share[~near] <= np.exp(-90**2 / (2 * race.WARP_RADII[1] ** 2))).all()
     assert np.median(share[near]) > 0.9
+
+
+def test_an_affine_child_keeps_straight_lines_and_moves_its_edge_by_about_a_step():
+    """An affine move maps the formation as a whole: collinear robots stay collinear, the centroid moves by at
+    most half a step per coordinate, and a robot at the rms radius moves by no more than about two steps."""
+    rng = np.random.default_rng(5)
+    line = np.linspace(0, 1, 10)[:, None] * [40.0, 20.0] + 30.0
+    formations = np.repeat(np.concatenate([line, rng.uniform(20, 80, (10, 2))])[None], 300, axis=0)
+    step = rng.uniform(0.5, 3.0, 300)
+    moved = formations + race.affine(rng, formations, step)
+    a, b = moved[:, 1] - moved[:, 0], moved[:, :10] - moved[:, :1]
+    assert np.allclose(a[:, None, 0] * b[..., 1] - a[:, None, 1] * b[..., 0], 0, atol=1e-9)
+    centroid = moved.mean(1) - formations.mean(1)
+    assert (np.abs(centroid) <= 0.5 * step[:, None] + 1e-9).all()
+    spread = np.sqrt(((moved - moved.mean(1, keepdims=True) - (formations - formations.mean(1, keepdims=True))) ** 2)
+                     .sum(-1).mean(1))
+    assert (spread <= 2 * step + 1e-9).all() and np.median(spread / step) > 0.3

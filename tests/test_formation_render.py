@@ -36,7 +36,7 @@ def test_every_robot_of_a_ring_is_on_its_alpha_contour_and_interior_robots_are_n
     drawings = Drawer(96, "alpha").draw(np.concatenate([ring, inside])[None])
     assert drawings.on_contour[0, :70].mean() > 0.95
     assert not drawings.on_contour[0, 70:].any()
-    assert (drawings.images[0] == 0).mean() > 0.02  # ink: outline and dots
+    assert (drawings.images[0] < 128).mean() > 0.02  # ink: outline and dots
 
 
 def test_robots_far_apart_draw_as_their_hull():
@@ -61,6 +61,42 @@ def test_a_lights_drawing_is_the_robots_glowing_and_no_contour_line(contour):
     assert ((image > 0) & (image < 250)).sum() > (image == 0).sum()  # each dot's glow is wider than the dot
     assert (drawn.images[0] < 128).sum() > (lights.images[0] < 128).sum()  # the contour line is gone
     np.testing.assert_array_equal(lights.on_contour, drawn.on_contour)
+
+
+def test_a_dot_moves_with_its_robot_by_fractions_of_a_pixel():
+    """A dot's ink follows its robot: its centre of ink moves with the robot by tenths of a pixel, within about the
+    coverage table's 1/8 pixel, where a dot stamped at the rounded pixel would jump from 0 to 1 pixel at once."""
+    drawer = Drawer(96, "hull", drawing="lights")
+    steps = np.linspace(0.0, 1.0, 11)
+    robots = np.array([[40.0, 40.0], [60.0, 40.0], [50.0, 60.0]]) + (steps / drawer._scale)[:, None, None] * [1, 0]
+    stamp = render.DotStamp(1)
+    centres = []
+    for formation in robots:
+        image = np.full((1, 96, 96), 255, np.uint8)
+        stamp.stamp(image, drawer.to_pixels(formation)[None])
+        ink = 255.0 - image[0]
+        rows, cols = np.mgrid[:96, :96]
+        near = np.abs(cols - drawer.to_pixels(formation)[0, 0]) < 4  # the first robot's dot only
+        near &= np.abs(rows - drawer.to_pixels(formation)[0, 1]) < 4
+        centres.append((cols * ink * near).sum() / (ink * near).sum())
+    moved = np.array(centres) - centres[0]
+    np.testing.assert_allclose(moved, steps, atol=0.15)
+    assert (np.diff(moved) >= 0.0).all() and (np.diff(moved) > 0.0).sum() >= 8
+
+
+def test_a_hull_through_robots_on_its_edges_is_convex():
+    """Robots standing exactly on a triangle's edges (an even layout, a warm start) must not make its hull
+    zigzag inwards: OpenCV's float32 hull keeps some of them, the exact one does not."""
+    corners = place(SHAPES["triangle"].polygon, 70.0, np.full(2, 50.0))
+    t = np.linspace(0.0, 1.0, 24, endpoint=False)
+    edges = [a + (b - a) * t[:, None] for a, b in zip(corners, np.roll(corners, -1, axis=0))]
+    robots = Drawer(96, "hull").to_pixels(np.concatenate(edges))
+    loop = render._hull_loop(robots)
+    p = robots[loop]
+    e = np.diff(np.vstack([p, p[:1]]), axis=0)
+    turns = e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0]
+    assert (turns >= 0).all()
+    assert len(loop) <= 24 * 3 and {0, 24, 48} <= set(loop.tolist())
 
 
 def test_an_unknown_drawing_is_refused():

@@ -194,7 +194,39 @@ def _neighbours(simplices: np.ndarray) -> np.ndarray:
 
 
 def _hull_loop(points: np.ndarray) -> np.ndarray:
-    return cv2.convexHull(points.astype(np.float32), returnPoints=False, clockwise=False).ravel()
+    """Indices of the convex hull's vertices, in order.
+
+    OpenCV's hull (fast: every drawing takes one) works in float32 and, where
+    robots stand exactly on a straight edge (warm-start shapes, lights laid
+    evenly on an outline), keeps some of them that lie a hair inside, so its
+    polygon zigzags inwards: a 70-robot triangle laid on its own hull lost 1.5 %
+    of its area in the judge's mask (IoU 0.982 -> 0.970). Where its polygon is
+    not convex, the exact hull (`_exact_hull`) is taken instead.
+    """
+    loop = cv2.convexHull(points.astype(np.float32), returnPoints=False, clockwise=False).ravel()
+    edges = np.diff(points[np.append(loop, loop[0])].astype(np.float64), axis=0)
+    turns = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(edges, -1, axis=0)[:, 0]
+    return loop if (turns >= 0).all() else _exact_hull(points)
+
+
+def _exact_hull(points: np.ndarray) -> np.ndarray:
+    """Andrew's monotone chain in float64, oriented as OpenCV's (clockwise=False) hull, collinear points left
+    out."""
+    p = np.asarray(points, np.float64)
+    order = np.lexsort((p[:, 1], p[:, 0]))
+
+    def chain(indices: np.ndarray) -> list[int]:
+        kept: list[int] = []
+        for i in indices:
+            while len(kept) >= 2:
+                (ax, ay), (bx, by) = p[kept[-1]] - p[kept[-2]], p[i] - p[kept[-1]]
+                if ax * by - ay * bx > 0:
+                    break
+                kept.pop()
+            kept.append(int(i))
+        return kept[:-1]
+
+    return np.array(chain(order) + chain(order[::-1]), np.intp)
 
 
 def region_outline(px: np.ndarray, size: int, kind: ContourKind,
@@ -254,9 +286,7 @@ class Drawer:
         self._glow_sigma = GLOW_SIGMA * radius
         self._margin = margin * size
         self._scale = (size - 1 - 2 * self._margin) / canvas
-        yy, xx = np.mgrid[-radius:radius + 1, -radius:radius + 1]
-        disk = xx**2 + yy**2 <= radius**2 + radius * 0.5
-        self._disk = np.stack([yy[disk], xx[disk]], axis=1)  # (d, 2) row/col offsets
+        self._dot = DotStamp(radius)
         self._buffer = np.empty((0, size, size), np.uint8)
         self._erode_kernel = np.ones((2 * self.line + 3,) * 2, np.uint8)
 
@@ -312,9 +342,57 @@ class Drawer:
         return inner[rc[:, 0], rc[:, 1]] == 0
 
     def _stamp_dots(self, images: np.ndarray, px: np.ndarray) -> None:
+        self._dot.stamp(images, px)
+
+
+class DotStamp:
+    """Anti-aliased robot dots: each dot darkens a pixel by the share of it a disk covers, at the dot's sub-pixel
+    position.
+
+    A dot stamped at its rounded pixel jumps a whole pixel when a robot crosses a pixel's middle, so a
+    drawing (and its score) is a step function of the positions: the search then climbs pixel-rounding
+    luck. Coverage moves the ink continuously with the robot. The disk's area is that of the hard
+    5-pixel dot it replaces (radius 1 at 96 px).
+    """
+
+    SUBSTEPS = 8
+    """Sub-pixel positions per pixel and axis the coverage is tabulated for."""
+    SUPERSAMPLE = 8
+    """Samples per pixel and axis that estimate a pixel's coverage."""
+
+    def __init__(self, radius: int) -> None:
+        r = float(np.sqrt((2 * radius * radius + 2 * radius + 1) / np.pi))  # area of the hard dot's pixels
+        half = int(np.ceil(r + 0.5))
+        offsets = np.arange(-half, half + 1)
+        q, s = self.SUBSTEPS, self.SUPERSAMPLE
+        frac = (np.arange(q) + 0.5) / q - 0.5  # the dot's offset from its pixel centre, in [-0.5, 0.5)
+        sub = (np.arange(s) + 0.5) / s - 0.5
+        d = (offsets[:, None] + sub[None, :])[None] - frac[:, None, None]  # (q, k, s) sample offsets from the dot
+        inside = d[:, None, :, None, :, None] ** 2 + d[None, :, None, :, None, :] ** 2 <= r * r  # qy qx ky kx sy sx
+        ink = np.round(255 * (1 - inside.mean((-1, -2)))).astype(np.uint8)  # (q, q, k, k) ink levels
+        # only the pixels a dot touches, padded with untouched ones (ink 255, a no-op under minimum)
+        cells = int((ink < 255).sum((-1, -2)).max())
+        self.rows = np.zeros((q, q, cells), np.int64)
+        self.cols = np.zeros((q, q, cells), np.int64)
+        self.ink = np.full((q, q, cells), 255, np.uint8)
+        for i in range(q):
+            for j in range(q):
+                ky, kx = np.nonzero(ink[i, j] < 255)
+                self.rows[i, j, :len(ky)], self.cols[i, j, :len(ky)] = offsets[ky], offsets[kx]
+                self.ink[i, j, :len(ky)] = ink[i, j, ky, kx]
+
+    def stamp(self, images: np.ndarray, px: np.ndarray) -> None:
+        """Darken (n, s, s) C-contiguous images in place with a dot at every (n, m, 2) pixel (col, row) position."""
+        if not images.flags.c_contiguous:
+            raise ValueError("DotStamp.stamp draws into C-contiguous images only")
         n, m, _ = px.shape
-        rc = np.round(px[..., ::-1]).astype(np.int64)  # (n, m, 2) row, col
-        pts = rc[:, :, None, :] + self._disk[None, None]  # (n, m, d, 2)
-        np.clip(pts, 0, self.size - 1, out=pts)
-        img = np.broadcast_to(np.arange(n)[:, None, None], pts.shape[:3])
-        images[img, pts[..., 0], pts[..., 1]] = 0
+        size = images.shape[-1]
+        rc = px[..., ::-1]
+        centre = np.floor(rc + 0.5)
+        q = np.clip(((rc - centre + 0.5) * self.SUBSTEPS).astype(np.int64), 0, self.SUBSTEPS - 1)
+        qy, qx = q[..., 0], q[..., 1]
+        rows = centre[..., 0].astype(np.int64)[..., None] + self.rows[qy, qx]  # (n, m, cells)
+        cols = centre[..., 1].astype(np.int64)[..., None] + self.cols[qy, qx]
+        keep = (rows >= 0) & (rows < size) & (cols >= 0) & (cols < size)
+        flat = (np.arange(n)[:, None, None] * size + rows) * size + cols
+        np.minimum.at(images.reshape(-1), flat[keep], self.ink[qy, qx][keep])  # 1-d: numpy's fast path

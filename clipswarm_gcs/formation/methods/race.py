@@ -18,8 +18,10 @@ algorithm, as in Hyperband):
    log-uniformly from `STEPS`; `WARP` of them instead bend the formation
    smoothly (`warp`: robots near a centre move together, so a corner or an
    edge moves as one, which single-robot moves cannot do without first
-   passing through worse formations). A child that beats its lineage's best
-   replaces it.
+   passing through worse formations), and `AFFINE` of them move the whole
+   formation by an affine map (`affine`: scaled, turned, sheared and shifted
+   by about a step at its edge), which a size or a lean needs. A child that
+   beats its lineage's best replaces it.
 3. The moves that beat their parent are merged: their moves added up, best
    first (2, 4, 8 or 16 of them; the largest three such merges), are scored in
    the next iteration. Small gains mostly add up, also where two moves share
@@ -62,6 +64,8 @@ WARP_RADII = (3.0, 30.0)
 """Smallest and largest radius of a warp's Gaussian falloff, canvas units, drawn log-uniformly."""
 WARP_GAIN = 2.5
 """A warp's largest move at its centre, per coordinate, in steps."""
+AFFINE = 0.15
+"""Share of the children moved as a whole by an affine map (the rest are warped or moved robot by robot)."""
 MERGES = (2, 4, 8, 16)
 """How many improving moves a merged child adds up."""
 MERGED = 3
@@ -136,8 +140,10 @@ class Race:
             moved[row, rng.choice(m, size=rng.integers(2, 5), replace=False)] = True
         parents = self.best[lineage]
         moves = rng.uniform(-1, 1, parents.shape) * step[:, None, None] * moved[..., None]
-        bent = rng.random(count) < WARP
+        whole = rng.random(count) < AFFINE
+        bent = (rng.random(count) < WARP) & ~whole
         moves[bent] = warp(rng, parents[bent], WARP_GAIN * step[bent])
+        moves[whole] = affine(rng, parents[whole], step[whole])
         children = np.clip(parents + moves, 0.0, CANVAS)
         out = np.concatenate([np.reshape([f for _, f in merged], (-1, m, 2)), children])
         self.lineage = np.concatenate([np.array([k for k, _ in merged], int), lineage])
@@ -156,6 +162,18 @@ def warp(rng: np.random.Generator, formations: np.ndarray, reach: np.ndarray) ->
     vector = rng.uniform(-1, 1, (k, 2)) * reach[:, None]
     falloff = np.exp(-((formations - centre[:, None]) ** 2).sum(-1) / (2 * radius[:, None] ** 2))
     return falloff[..., None] * vector[:, None]
+
+
+def affine(rng: np.random.Generator, formations: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """(k, m, 2) moves mapping each formation about its centroid by I + U(-1, 1)^(2x2) x step / radius (radius:
+    its robots' rms distance from the centroid, so a robot there moves by about a step), then shifting it by
+    up to half a step per coordinate."""
+    k = len(formations)
+    centre = formations.mean(1, keepdims=True)
+    radius = np.sqrt(((formations - centre) ** 2).sum(-1).mean(1))[:, None, None]
+    change = rng.uniform(-1, 1, (k, 2, 2)) * step[:, None, None] / np.maximum(radius, 1e-9)
+    shift = rng.uniform(-1, 1, (k, 1, 2)) * step[:, None, None] * 0.5
+    return np.einsum("kij,kmj->kmi", change, formations - centre) + shift
 
 
 def merge(moves: np.ndarray) -> list[np.ndarray]:
