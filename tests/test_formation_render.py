@@ -79,6 +79,7 @@ def test_a_dot_moves_with_its_robot_by_fractions_of_a_pixel():
         near = np.abs(cols - drawer.to_pixels(formation)[0, 0]) < 4  # the first robot's dot only
         near &= np.abs(rows - drawer.to_pixels(formation)[0, 1]) < 4
         centres.append((cols * ink * near).sum() / (ink * near).sum())
+        assert abs((ink * near).sum() / 255 - 5) < 0.2  # as much ink as the 5-pixel dot it replaces
     moved = np.array(centres) - centres[0]
     np.testing.assert_allclose(moved, steps, atol=0.15)
     assert (np.diff(moved) >= 0.0).all() and (np.diff(moved) > 0.0).sum() >= 8

@@ -352,7 +352,7 @@ class DotStamp:
     A dot stamped at its rounded pixel jumps a whole pixel when a robot crosses a pixel's middle, so a
     drawing (and its score) is a step function of the positions: the search then climbs pixel-rounding
     luck. Coverage moves the ink continuously with the robot. The disk's area is that of the hard
-    5-pixel dot it replaces (radius 1 at 96 px).
+    dot it replaces (5 pixels at radius 1, 96 px; 21 at radius 2, 224 px).
     """
 
     SUBSTEPS = 8
@@ -361,7 +361,9 @@ class DotStamp:
     """Samples per pixel and axis that estimate a pixel's coverage."""
 
     def __init__(self, radius: int) -> None:
-        r = float(np.sqrt((2 * radius * radius + 2 * radius + 1) / np.pi))  # area of the hard dot's pixels
+        yy, xx = np.mgrid[-radius:radius + 1, -radius:radius + 1]
+        hard = int((xx**2 + yy**2 <= radius**2 + radius * 0.5).sum())  # pixels of the hard dot it replaces
+        r = float(np.sqrt(hard / np.pi))
         half = int(np.ceil(r + 0.5))
         offsets = np.arange(-half, half + 1)
         q, s = self.SUBSTEPS, self.SUPERSAMPLE
