@@ -37,7 +37,8 @@ def test_the_target_shape_scores_near_one_anywhere_and_any_size():
               _drawn("triangle", centre=(60, 40), seed=1)]
     scores = scorer.score(np.concatenate(placed))
     print("triangle drawn at four places and sizes:", np.round(scores, 3))
-    assert scores.min() > 0.88 and np.ptp(scores) < 0.06  # pixels and robots cutting corners keep it below 1
+    # pixels, robots cutting corners and the dots' anti-aliased fringe (ink to the scorer) keep it below 1
+    assert scores.min() > 0.88 and np.ptp(scores) < 0.08
 
 
 def test_other_shapes_and_random_scatters_score_lower():

@@ -9,8 +9,7 @@ drawing's own centroid and scaled to its own area (upright, not rotated).
 
 The region is everything a flood fill from the image corner cannot reach
 through the drawn line: the contour, what it encloses, and the robots. The
-drawer's margin keeps the corner white. Ink is any pixel darker than `INK`,
-so the faint anti-aliased fringe of a dot does not widen the region.
+drawer's margin keeps the corner white.
 """
 
 from __future__ import annotations
@@ -20,9 +19,6 @@ import numpy as np
 
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.shapes import SHAPES, Shape, shape_named_in
-
-INK = 240
-"""Grey level below which a pixel is ink (a sixteenth of black or more)."""
 
 
 def target_shape(prompt: str) -> Shape:
@@ -59,7 +55,7 @@ class IouScorer:
     def _iou(self, image: np.ndarray, outside: np.ndarray, target: np.ndarray) -> float:
         """One drawing's IoU; `outside` and `target` are scratch buffers (flood-fill mask, target raster)."""
         assert self.target is not None
-        ink = cv2.compare(image, INK, cv2.CMP_LT)
+        ink = cv2.compare(image, 255, cv2.CMP_LT)
         outside.fill(0)
         cv2.floodFill(ink, outside, (0, 0), 1, flags=4 | cv2.FLOODFILL_MASK_ONLY | (1 << 8))
         region = 1 - outside[1:-1, 1:-1]
