@@ -273,13 +273,16 @@ class Vehicle:
 
     # --- commands ---------------------------------------------------------------------
     async def _command(self, name: str, call: Callable[[], Any], timeout_s: float | None = None) -> None:
-        """Send one command; an unanswered one goes again, up to RESEND_UNANSWERED times."""
+        """Send one command; an unanswered one goes again, up to RESEND_UNANSWERED times, if the vehicle was
+        heard from meanwhile: a lossy link lost the command, while a vehicle silent all along has no link to
+        send on (its loss is the watchdog's to report, and nothing more is sent to it)."""
         for attempt in range(RESEND_UNANSWERED + 1):
+            sent = self._clock()
             try:
                 await self._command_once(name, call, timeout_s)
                 return
             except CommandFailed as err:
-                if attempt == RESEND_UNANSWERED or not err.unanswered:
+                if attempt == RESEND_UNANSWERED or not err.unanswered or self.state.last_heard < sent:
                     raise
 
     async def _command_once(self, name: str, call: Callable[[], Any], timeout_s: float | None) -> None:
