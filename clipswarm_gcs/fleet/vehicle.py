@@ -29,10 +29,11 @@ from clipswarm_gcs.px4 import AUTOPILOT_COMPONENT_ID
 
 
 RESEND_UNANSWERED = 2
-"""A command that goes unanswered is sent again this many times. On a lossy link all of MAVSDK's
-own tries go missing now and then (20 % loss each way: about 5 % of commands, so a flight of five
-vehicles lost one in three), and every command sent here asks for a state (armed, a mode, a
-parameter value) that the vehicle may already be in: asking again does no harm."""
+"""A command that goes unanswered is sent again this many times, while the vehicle is still heard from.
+On a lossy link all of MAVSDK's own tries go missing now and then (20 % loss each way: about 5 % of
+commands, so a flight of five vehicles lost one in three), and every command sent here asks for a
+state (armed, a mode, a parameter value) that the vehicle may already be in: asking again does no
+harm."""
 UNANSWERED_RESULTS = ("TIMEOUT", "PARAMETER_ERROR")
 """MAVSDK results that mean no answer came. A parameter set (`set_takeoff_altitude`) whose PARAM_VALUE never
 came back is reported as PARAMETER_ERROR, not TIMEOUT: at 20 % loss each way it failed a flight's takeoff
