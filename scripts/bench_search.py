@@ -13,6 +13,9 @@ needed to first reach it (the paper's own count is where its best last rose)
 and its final score. A run that never reaches it counts as its whole budget
 and is marked. The summary line gives the median and worst of the counts
 over all runs against the issue's goal (median <= 8,000, none above 20,000).
+A second line takes as every run's target the paper's median final score over
+the prompt's seeds: the seeds of two methods draw unrelated luck, so pairing
+them by number measures each run against one draw of the paper's.
 
 Runs are cached in `--cache` (JSON, one entry per method, prompt, seed,
 settings and model weights), so the paper's runs (about 80 s each on a 2-core AMX Xeon in bf16)
@@ -164,6 +167,14 @@ def report(console: Console, runs: dict, methods: list[str], prompts, seeds: int
         goal = "" if m == "paper" else " (goal met)" if met else " (goal NOT met)"
         console.print(f"{m}: median {median:,.0f} evaluations, worst {worst:,} over {len(counts[m])} runs, "
                       f"{missed[m]} not reaching it{goal}", highlight=False)
+    for m in others:  # the same goal, the target being the paper's median final over a prompt's seeds
+        reach = [first_reach(runs[m, p, s]["curve"],
+                             statistics.median(runs["paper", p, t]["score"] for t in range(seeds)))
+                 for p, _ in prompts for s in range(seeds)]
+        counts_m = [e for e, _, _ in reach]
+        console.print(f"{m} against the paper's median score per prompt: median {statistics.median(counts_m):,.0f} "
+                      f"evaluations, worst {max(counts_m):,}, {sum(not r for _, _, r in reach)} not reaching it",
+                      highlight=False)
     for m in others:
         ratio = np.asarray(factors[m])
         share = np.median([best_at(runs[m, p, s]["curve"], GOAL_MEDIAN) / runs["paper", p, s]["score"]

@@ -1,7 +1,11 @@
 """Train the bundled shape CLIP from generated formation drawings only, and write it into the package.
 
-    python scripts/train_shape_clip.py --seed 0        # version 4, then the shipped version 5:
+    python scripts/train_shape_clip.py --seed 0        # version 4, then versions 5, 6 and the shipped 7:
     python scripts/train_shape_clip.py --resume --rounds 2 --mine-method race --stability 1
+    python scripts/train_shape_clip.py --seed 1 --resume --mine-method race --mine-budget 8000 --stability 1
+    python scripts/train_shape_clip.py --seed 2 --resume --mine-method race --mine-budget 8000 --stability 1 \
+        --mine-shapes star house kite star house drop diamond circle square triangle "inverted triangle" \
+        hexagon pentagon heart
 
 Every step trains on fresh judged drawings from `training_data.FormationData`
 (shapes, morphs between shapes, scatters and blobs in the search's own style),
@@ -42,6 +46,8 @@ from clipswarm_gcs.formation.training_data import (CLASSES, SHAPES, FormationDat
 from clipswarm_gcs.formation.types import CANVAS
 
 IMAGE_SIZE = 96
+FIRST_VERSION = 4
+"""The version a run from scratch writes (the recipe of version 4); a resumed run writes its start's plus one."""
 MEAN = (1.0, 1.0, 1.0)  # white paper -> 0: patches without ink embed to nothing but their position
 STD = (0.5, 0.5, 0.5)
 
@@ -222,13 +228,17 @@ def main() -> None:
     tok = WordTokenizer(vocab, 16)
     train = {"seed": args.seed, "batch": args.batch, "steps": 0 if args.resume else args.steps, "lr": args.lr,
              "rounds": args.rounds, "round_steps": args.round_steps, "mine_method": args.mine_method,
-             "stability": args.stability}
-    config = {"name": "shape-clip", "version": 5, "model_cfg": model_config(tok.vocab_size), "vocab": vocab,
+             "mine_shapes": args.mine_shapes, "stability": args.stability,
+             **({"mine_budget": args.mine_budget} if args.mine_method == "race" else
+                {"mine_iterations": args.mine_iterations})}
+    config = {"name": "shape-clip", "version": FIRST_VERSION, "model_cfg": model_config(tok.vocab_size), "vocab": vocab,
               "image_norm": {"size": IMAGE_SIZE, "mean": MEAN, "std": STD}, "classes": list(CLASSES), "train": train}
     model = build_model(config["model_cfg"])
     if args.resume:
         from safetensors.torch import load_file
-        train["resumed_from"] = json.loads(CONFIG_PATH.read_text())["train"]  # the run this one continues
+        previous = json.loads(CONFIG_PATH.read_text())
+        train["resumed_from"] = previous["train"]  # the run this one continues
+        config["version"] = previous["version"] + 1
         model.load_state_dict(load_file(str(WEIGHTS_PATH)))
     print(f"{sum(p.numel() for p in model.parameters()) / 1e6:.2f} M parameters, vocabulary {tok.vocab_size}")
 
