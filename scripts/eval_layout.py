@@ -1,10 +1,11 @@
 """Lights on the outline (issue 15): what re-placing the robots along the found contour changes, and what
 searching with the lights drawing changes.
 
-    python scripts/eval_layout.py                                  # the search's defaults (~50 min with the paper's)
-    python scripts/eval_layout.py --population 400 --iterations 15 --threads 1  # reduced (~5 min)
-    python scripts/eval_layout.py --population 200 --iterations 5 --drawings contour  # a quick check that it runs
-    python scripts/eval_layout.py --param method=paper --param warm_start=paper     # any SearchParams field
+    python scripts/eval_layout.py --threads 1          # the search's defaults (race, 8,000 evaluations: ~10 min)
+    python scripts/eval_layout.py --param method=paper # Algorithm 1 with Table 1 (~50 min)
+    python scripts/eval_layout.py --param method=paper --population 400 --iterations 15  # reduced (~5 min)
+    python scripts/eval_layout.py --param budget=1000 --drawings contour  # a quick check that it runs
+    python scripts/eval_layout.py --param warm_start=paper                # any SearchParams field
 
 Runs the real search with the bundled scorer on the paper's nine prompts
 (`eval_formations.PROMPTS`, 70 robots, spacing 0 as there) and on the demo's
@@ -12,8 +13,9 @@ Runs the real search with the bundled scorer on the paper's nine prompts
 shown (`--drawings`: the paper's contour drawing, the lights-only one), then
 `polish.choose_layout` with the same drawing. The search runs with
 `SearchParams`' defaults (method, warm start, Table 1) except what
-`--population` (scaled as `SearchParams.scaled` does), `--iterations` and
-`--param` say; the header names the method. Prints a markdown table: IoU of
+`--population` (scaled as `SearchParams.scaled` does) and `--iterations` (both
+Algorithm 1's: give them with `--param method=paper`) and `--param` say; the
+header names the method. Prints a markdown table: IoU of
 the contour with the true shape (the formation's own contour kind, as
 eval_formations judges it) for the search's formation, the even layout and the
 polished even layout; the share of robots on the outline and the largest dark
@@ -77,13 +79,14 @@ def missed(before: tuple[float, float, float], after: tuple[float, float, float]
 
 
 def param(text: str) -> tuple[str, Any]:
-    """`--param KEY=VALUE`: a SearchParams field and its value, typed as the field's default is."""
+    """`--param KEY=VALUE`: a SearchParams field and its value, typed as the field's default is (an int where
+    the default is None: the budget)."""
     key, sep, value = text.partition("=")
     fields = {f.name: f for f in dataclasses.fields(SearchParams)}
     if not sep or key not in fields:
         raise argparse.ArgumentTypeError(f"{text!r} is not KEY=VALUE for a SearchParams field ({', '.join(fields)})")
     default = fields[key].default
-    return key, value if isinstance(default, str) else type(default)(value)
+    return key, value if isinstance(default, str) else int(value) if default is None else type(default)(value)
 
 
 def cpu_name() -> str:
