@@ -83,7 +83,7 @@ def main() -> None:
     best, sampled = max(1, round(40 * q)), round(250 * q)
     base = SearchParams(population=args.population, best=best, sampled=sampled,
                         random=max(0, args.population - 28 * best - sampled), iterations=args.iterations,
-                        batch_size=args.batch_size)
+                        batch_size=args.batch_size, method="paper")
     torch.manual_seed(0)
     model = open_clip.create_model(args.model, pretrained=None)
     tokenizer = open_clip.get_tokenizer(args.model)

@@ -54,7 +54,7 @@ def run_key(method: str, prompt: str, seed: int, settings: dict) -> str:
 def run_once(scorer, prompt: str, contour: str, seed: int, method: str, robots: int, budget: int | None) -> dict:
     """One search; its curve is (evaluations, best score so far, seconds) after every iteration."""
     if method == "paper":
-        params = SearchParams.scaled(1600, iterations=50, robots=robots, contour=contour)
+        params = SearchParams.scaled(1600, iterations=50, robots=robots, contour=contour, method="paper")
     else:
         params = SearchParams(robots=robots, contour=contour, method=method, budget=budget)
     curve: list[tuple[int, float, float]] = []

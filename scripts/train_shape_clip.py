@@ -182,7 +182,7 @@ def mine(model, config: dict, rng: np.random.Generator, args) -> tuple[np.ndarra
             params, first = SearchParams(robots=robots, contour=contour, method="race", budget=args.mine_budget), 4
         else:
             params, first = SearchParams.scaled(400, robots=robots, iterations=args.mine_iterations,
-                                                contour=contour), 1
+                                                contour=contour, method="paper"), 1
         found = []
         search(caption(name, rng, fillers=0.0), scorer, params, seed=int(rng.integers(1 << 30)),
                progress=lambda it: found.append(it.best_positions))
