@@ -1,11 +1,10 @@
 """Lights on the outline (issue 15): what re-placing the robots along the found contour changes, and what
 searching with the lights drawing changes.
 
-    python scripts/eval_layout.py --threads 1          # the search's defaults (race, 8,000 evaluations: ~10 min)
-    python scripts/eval_layout.py --param method=paper # Algorithm 1 with Table 1 (~50 min)
-    python scripts/eval_layout.py --param method=paper --population 400 --iterations 15  # reduced (~5 min)
-    python scripts/eval_layout.py --param budget=1000 --drawings contour  # a quick check that it runs
-    python scripts/eval_layout.py --param warm_start=paper                # any SearchParams field
+    python scripts/eval_layout.py                                  # the search's defaults (~50 min with the paper's)
+    python scripts/eval_layout.py --population 400 --iterations 15 --threads 1  # reduced (~5 min)
+    python scripts/eval_layout.py --population 200 --iterations 5 --drawings contour  # a quick check that it runs
+    python scripts/eval_layout.py --param method=race --param budget=2000  # any SearchParams field
 
 Runs the real search with the bundled scorer on the paper's nine prompts
 (`eval_formations.PROMPTS`, 70 robots, spacing 0 as there) and on the demo's
@@ -13,9 +12,8 @@ Runs the real search with the bundled scorer on the paper's nine prompts
 shown (`--drawings`: the paper's contour drawing, the lights-only one), then
 `polish.choose_layout` with the same drawing. The search runs with
 `SearchParams`' defaults (method, warm start, Table 1) except what
-`--population` (scaled as `SearchParams.scaled` does) and `--iterations` (both
-Algorithm 1's: give them with `--param method=paper`) and `--param` say; the
-header names the method. Prints a markdown table: IoU of
+`--population` (scaled as `SearchParams.scaled` does), `--iterations` and
+`--param` say; the header names the method. Prints a markdown table: IoU of
 the contour with the true shape (the formation's own contour kind, as
 eval_formations judges it) for the search's formation, the even layout and the
 polished even layout; the share of robots on the outline and the largest dark
