@@ -13,16 +13,21 @@ needed to first reach it (the paper's own count is where its best last rose)
 and its final score. A run that never reaches it counts as its whole budget
 and is marked. The summary line gives the median and worst of the counts
 over all runs against the issue's goal (median <= 8,000, none above 20,000).
+A second line takes as every run's target the paper's median final score over
+the prompt's seeds: the seeds of two methods draw unrelated luck, so pairing
+them by number measures each run against one draw of the paper's.
 
-Runs are cached in `--cache` (JSON, one entry per method, prompt, seed and
-settings), so the paper's runs (about 80 s each on a 2-core AMX Xeon in bf16)
-are paid once; `--fresh` ignores the cache. `--figure` plots best score
+Runs are cached in `--cache` (JSON, one entry per method, prompt, seed,
+settings and model weights), so the paper's runs (about 80 s each on a 2-core AMX Xeon in bf16)
+are paid once; `--fresh` ignores the cache (needed after a change to the search
+or the drawing). `--figure` plots best score
 against evaluations, one panel per prompt.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import platform
 import statistics
@@ -36,7 +41,7 @@ from rich.table import Table
 
 from eval_formations import PROMPTS
 from clipswarm_gcs.formation.params import SearchParams
-from clipswarm_gcs.formation.scorers.bundled import load_bundled
+from clipswarm_gcs.formation.scorers.bundled import WEIGHTS_PATH, load_bundled
 from clipswarm_gcs.formation.search import Iteration, search
 
 GOAL_MEDIAN, GOAL_WORST = 8_000, 20_000
@@ -49,7 +54,7 @@ def run_key(method: str, prompt: str, seed: int, settings: dict) -> str:
 def run_once(scorer, prompt: str, contour: str, seed: int, method: str, robots: int, budget: int | None) -> dict:
     """One search; its curve is (evaluations, best score so far, seconds) after every iteration."""
     if method == "paper":
-        params = SearchParams.scaled(1600, iterations=50, robots=robots, contour=contour)
+        params = SearchParams.scaled(1600, iterations=50, robots=robots, contour=contour, method="paper")
     else:
         params = SearchParams(robots=robots, contour=contour, method=method, budget=budget)
     curve: list[tuple[int, float, float]] = []
@@ -98,6 +103,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     methods = list(dict.fromkeys(SearchParams().method if m == "default" else m for m in args.methods))
     scorer = load_bundled(args.precision, "cpu")
+    weights = hashlib.sha256(WEIGHTS_PATH.read_bytes()).hexdigest()[:12]  # a retrained model's runs are new runs
     cache = json.loads(args.cache.read_text()) if args.cache.exists() and not args.fresh else {}
     for extra in args.also_read:
         cache = {**json.loads(extra.read_text()), **cache}
@@ -109,7 +115,7 @@ def main() -> None:
     for prompt, contour in prompts:
         for seed in range(args.seeds):
             for method in methods:
-                settings = {"robots": args.robots, "contour": contour, "precision": scorer.precision,
+                settings = {"robots": args.robots, "contour": contour, "precision": scorer.precision, "weights": weights,
                             **({} if method == "paper" else {"budget": args.budget})}
                 key = run_key(method, prompt, seed, settings)
                 if key not in cache:
@@ -161,6 +167,14 @@ def report(console: Console, runs: dict, methods: list[str], prompts, seeds: int
         goal = "" if m == "paper" else " (goal met)" if met else " (goal NOT met)"
         console.print(f"{m}: median {median:,.0f} evaluations, worst {worst:,} over {len(counts[m])} runs, "
                       f"{missed[m]} not reaching it{goal}", highlight=False)
+    for m in others:  # the same goal, the target being the paper's median final over a prompt's seeds
+        reach = [first_reach(runs[m, p, s]["curve"],
+                             statistics.median(runs["paper", p, t]["score"] for t in range(seeds)))
+                 for p, _ in prompts for s in range(seeds)]
+        counts_m = [e for e, _, _ in reach]
+        console.print(f"{m} against the paper's median score per prompt: median {statistics.median(counts_m):,.0f} "
+                      f"evaluations, worst {max(counts_m):,}, {sum(not r for _, _, r in reach)} not reaching it",
+                      highlight=False)
     for m in others:
         ratio = np.asarray(factors[m])
         share = np.median([best_at(runs[m, p, s]["curve"], GOAL_MEDIAN) / runs["paper", p, s]["score"]

@@ -4,7 +4,7 @@ searching with the lights drawing changes.
     python scripts/eval_layout.py                                  # the search's defaults (~50 min with the paper's)
     python scripts/eval_layout.py --population 400 --iterations 15 --threads 1  # reduced (~5 min)
     python scripts/eval_layout.py --population 200 --iterations 5 --drawings contour  # a quick check that it runs
-    python scripts/eval_layout.py --param method=paper --param warm_start=paper     # any SearchParams field
+    python scripts/eval_layout.py --param method=race --param budget=2000  # any SearchParams field
 
 Runs the real search with the bundled scorer on the paper's nine prompts
 (`eval_formations.PROMPTS`, 70 robots, spacing 0 as there) and on the demo's
@@ -77,13 +77,14 @@ def missed(before: tuple[float, float, float], after: tuple[float, float, float]
 
 
 def param(text: str) -> tuple[str, Any]:
-    """`--param KEY=VALUE`: a SearchParams field and its value, typed as the field's default is."""
+    """`--param KEY=VALUE`: a SearchParams field and its value, typed as the field's default is (an int where
+    the default is None: the budget)."""
     key, sep, value = text.partition("=")
     fields = {f.name: f for f in dataclasses.fields(SearchParams)}
     if not sep or key not in fields:
         raise argparse.ArgumentTypeError(f"{text!r} is not KEY=VALUE for a SearchParams field ({', '.join(fields)})")
     default = fields[key].default
-    return key, value if isinstance(default, str) else type(default)(value)
+    return key, value if isinstance(default, str) else int(value) if default is None else type(default)(value)
 
 
 def cpu_name() -> str:
