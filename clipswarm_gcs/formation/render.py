@@ -324,7 +324,7 @@ class Drawer:
                 on_contour[i] = self._near_outline(region, rc[i])
             if self.drawing == "contour":
                 cv2.polylines(images[i], outlines, True, 0, self.line, cv2.LINE_AA, shift=4)
-        self._stamp_dots(images, px)
+        self._dot.stamp(images, px)
         if self.drawing == "lights":
             self._glow(images)
         return Drawings(images, on_contour)
@@ -340,9 +340,6 @@ class Drawer:
         """Robots (pixel row, col) within a couple of pixels of the region's edge: the ones the outline passes through."""
         inner = cv2.erode(region, self._erode_kernel)
         return inner[rc[:, 0], rc[:, 1]] == 0
-
-    def _stamp_dots(self, images: np.ndarray, px: np.ndarray) -> None:
-        self._dot.stamp(images, px)
 
 
 class DotStamp:
