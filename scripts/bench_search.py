@@ -167,13 +167,12 @@ def report(console: Console, runs: dict, methods: list[str], prompts, seeds: int
         goal = "" if m == "paper" else " (goal met)" if met else " (goal NOT met)"
         console.print(f"{m}: median {median:,.0f} evaluations, worst {worst:,} over {len(counts[m])} runs, "
                       f"{missed[m]} not reaching it{goal}", highlight=False)
+    medians = {p: statistics.median(runs["paper", p, s]["score"] for s in range(seeds)) for p, _ in prompts}
     for m in others:  # the same goal, the target being the paper's median final over a prompt's seeds
-        reach = [first_reach(runs[m, p, s]["curve"],
-                             statistics.median(runs["paper", p, t]["score"] for t in range(seeds)))
-                 for p, _ in prompts for s in range(seeds)]
-        counts_m = [e for e, _, _ in reach]
-        console.print(f"{m} against the paper's median score per prompt: median {statistics.median(counts_m):,.0f} "
-                      f"evaluations, worst {max(counts_m):,}, {sum(not r for _, _, r in reach)} not reaching it",
+        reach = [first_reach(runs[m, p, s]["curve"], medians[p]) for p, _ in prompts for s in range(seeds)]
+        spent = [evaluations for evaluations, _, _ in reach]
+        console.print(f"{m} against the paper's median score per prompt: median {statistics.median(spent):,.0f} "
+                      f"evaluations, worst {max(spent):,}, {sum(not r for _, _, r in reach)} not reaching it",
                       highlight=False)
     for m in others:
         ratio = np.asarray(factors[m])
