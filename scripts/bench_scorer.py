@@ -10,6 +10,9 @@ encoder's speed the search keeps (target >= 0.9). On a machine shared with
 other jobs that ratio follows the load, so the table also gives the drawing
 alone (`Drawer.draw`, ms per formation, on one thread beside nothing) next to
 the encoder's ms per image: the figure that does not depend on the load.
+The last column is what one score gradient costs (`slope.Slope`, which a race
+with a differentiable scorer takes every iteration), in ms and in encoder
+images: the search counts it as `slope.GRADIENT_COST` evaluations.
 Prints a markdown table.
 
     .venv/bin/python scripts/bench_scorer.py                   # ViT-B-32, fp32 and bf16, hull and alpha
@@ -31,6 +34,7 @@ from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers.openclip import ClipScorer, ImageNorm, resolve_device
 from clipswarm_gcs.formation.search import Iteration, search
+from clipswarm_gcs.formation.slope import Slope
 
 
 def raw_encoder(scorer: ClipScorer, images: int, batch_size: int) -> float:
@@ -56,6 +60,21 @@ def drawing(size: int, contour: str, batch_size: int, rounds: int = 5) -> float:
         drawer.draw(formations)
         best = min(best, time.perf_counter() - start)
     return best / batch_size * 1e3
+
+
+def gradient(scorer: ClipScorer, contour: str, formations: int = 16) -> float:
+    """Milliseconds per formation of a score gradient (`slope.Slope`: the scorer forward and back, and the pull-back
+    through the drawing's soft twin), 70 random robots."""
+    scorer.set_prompt("a diamond")
+    slope = Slope(scorer, contour, "contour")
+    slope.limit = 10**9
+    batch = np.random.default_rng(2).uniform(0, 100, (formations, 70, 2))
+    best = np.inf
+    for _ in range(3):  # the first is a warm-up
+        start = time.perf_counter()
+        slope(batch)
+        best = min(best, time.perf_counter() - start)
+    return best / formations * 1e3
 
 
 def search_loop(scorer: ClipScorer, params: SearchParams) -> float:
@@ -92,8 +111,8 @@ def main() -> None:
           f"{torch.get_num_threads()} threads); "
           f"batch {args.batch_size}, loop: n={base.population} m={base.robots} x {base.iterations} iterations\n")
     print("| model | precision | contour | raw encoder, img/s (before, after) | search loop, evals/s | loop / raw "
-          "| encoder, ms/image | drawing, ms/formation |")
-    print("|---|---|---|---|---|---|---|---|")
+          "| encoder, ms/image | drawing, ms/formation | gradient, ms/formation (/ encoder) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for precision in args.precisions:
         scorer = ClipScorer(model, tokenizer, ImageNorm.from_model(model), device=device, precision=precision,
                             id=f"{args.model}:random")
@@ -103,8 +122,10 @@ def main() -> None:
             after = raw_encoder(scorer, args.raw_images // 2, args.batch_size)
             raw = (before + after) / 2  # around the loop, so a change in machine load hits both alike
             draw = drawing(scorer.image_size, contour, args.batch_size)
+            slope = gradient(scorer, contour)
             print(f"| {args.model} | {precision} | {contour} | {raw:.1f} ({before:.1f}, {after:.1f}) | {loop:.1f} "
-                  f"| {loop / raw:.2f} | {1e3 / raw:.1f} | {draw:.2f} |", flush=True)
+                  f"| {loop / raw:.2f} | {1e3 / raw:.1f} | {draw:.2f} | {slope:.1f} ({slope * raw / 1e3:.1f}) |",
+                  flush=True)
 
 
 if __name__ == "__main__":

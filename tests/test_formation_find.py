@@ -129,7 +129,7 @@ class Still:
     def first_population(self, rng, params):
         return random_formations(rng, params.population, params.robots)
 
-    def next_population(self, rng, params, population, scores, on_contour, drawer):
+    def next_population(self, rng, params, population, scores, on_contour, drawer, slope):
         return population
 
 

@@ -46,7 +46,7 @@ def test_lineages_never_get_worse_and_halve_every_round_down_to_one():
     for _ in range(5 * race.ROUND):
         scores = scorer.score(drawer.draw(population).images.copy())
         population = method.next_population(rng, PARAMS, population, scores, np.zeros(population.shape[:2], bool),
-                                            drawer)
+                                            drawer, None)
         alive.append(len(method.best))
         best.append(method.best_scores.max())
         assert population.shape == (race.BROOD, 12, 2) and (population >= 0).all() and (population <= CANVAS).all()

@@ -329,6 +329,34 @@ class Drawer:
             self._glow(images)
         return Drawings(images, on_contour)
 
+    def outline_edges(self, formations: np.ndarray) -> list[np.ndarray]:
+        """Each of (n, m, 2) formations' drawn outline as (e, 2) pairs of robot indices: the hull's edges, or the
+        alpha shape's edges that bound its filled region (triangle edges of one triangle, and bare edges, but
+        not those around a hole, which the drawing fills); none for lights. For a drawing's soft twin
+        (`slope.SoftDrawing`), which needs the outline as segments between robots."""
+        if self.drawing == "lights":
+            return [np.zeros((0, 2), np.intp) for _ in formations]
+        px = self.to_pixels(formations)
+        if self.contour == "hull":
+            return [np.stack([loop, np.roll(loop, -1)], 1) for loop in map(_hull_loop, px)]
+        fixed = np.round(px * 16).astype(np.int32)
+        found = []
+        for p, f, complex_ in zip(px, fixed, _alpha_complexes(px, ALPHA_FACTOR)):
+            if complex_ is None:
+                found.append(np.zeros((0, 2), np.intp))
+                continue
+            triangles, bare = complex_
+            sides = np.sort(triangles[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1)
+            sides, count = np.unique(sides, axis=0, return_counts=True)
+            edges = np.concatenate([sides[count == 1], bare]).astype(np.intp)
+            region = _region(p, f, self.size, complex_)[0]
+            a, b = p[edges[:, 0]], p[edges[:, 1]]
+            normal = (b - a)[:, ::-1] * [1, -1] / np.maximum(np.linalg.norm(b - a, axis=1, keepdims=True), 1e-9)
+            probes = np.clip(np.round((a + b) / 2 + 1.5 * np.stack([normal, -normal])).astype(int), 0, self.size - 1)
+            inside = region[probes[..., 1], probes[..., 0]].astype(bool).all(axis=0)  # both sides filled: a hole's
+            found.append(edges[~inside])
+        return found
+
     def _glow(self, images: np.ndarray) -> None:
         """Give every dot a soft halo, in place: the dots blurred, darkened by `GLOW_GAIN`, where darker."""
         for image in images:
@@ -361,6 +389,7 @@ class DotStamp:
         yy, xx = np.mgrid[-radius:radius + 1, -radius:radius + 1]
         hard = int((xx**2 + yy**2 <= radius**2 + radius * 0.5).sum())  # pixels of the hard dot it replaces
         r = float(np.sqrt(hard / np.pi))
+        self.disk = r  # the disk's radius, pixels
         half = int(np.ceil(r + 0.5))
         offsets = np.arange(-half, half + 1)
         q, s = self.SUBSTEPS, self.SUPERSAMPLE

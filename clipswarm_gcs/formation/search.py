@@ -5,7 +5,9 @@ the method's first population (step 1), then draws and scores each population
 (steps 3-4), keeps the best formation B any population held (step 5) and hands
 the scored population to the method, which says what to score next (steps
 6-11 for "paper"), until the evaluation budget is spent (`--budget`; by
-default the method's own: the paper's is n x iterations).
+default the method's own: the paper's is n x iterations). With a
+differentiable scorer the method may also ask for score gradients (`slope`),
+each counted as `slope.GRADIENT_COST` evaluations.
 
 The canvas is the fixed square [0, CANVAS]^2 = [0, 100]^2 in canvas units
 (`types.CANVAS`): random formations are uniform over it and every move is
@@ -27,7 +29,7 @@ from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.methods import SearchMethod, make_method
 from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import ContourKind, Drawer, DrawingKind
-from clipswarm_gcs.formation.scorers import Scorer
+from clipswarm_gcs.formation.scorers import Differentiable, Scorer
 from clipswarm_gcs.formation.types import CANVAS, Formation
 
 
@@ -39,7 +41,7 @@ class Iteration:
     best_score: float  # the best score in this iteration's population
     best_positions: np.ndarray  # that formation, (m, 2) canvas units, a copy
     best_so_far: float  # B's score: the best of every iteration so far
-    evaluations: int  # drawings scored so far
+    evaluations: int  # drawings scored so far, and gradients at `slope.GRADIENT_COST` each
     budget: int  # drawings the search scores in all
     seconds: float  # since the first drawing
 
@@ -189,6 +191,11 @@ def search(prompt: str, scorer: Scorer, params: SearchParams = SearchParams(), s
     rng = np.random.default_rng(seed)
     evaluate = _Evaluator(scorer, params.contour, params.drawing, params.batch_size)
     geometry = Drawer(scorer.image_size, params.contour)
+    slope = None
+    if isinstance(scorer, Differentiable):
+        from clipswarm_gcs.formation.slope import Slope  # torch, which such a scorer has loaded already
+
+        slope = Slope(scorer, params.contour, params.drawing)
     population = spread(method.first_population(rng, params), params.spacing)
     history: list[float] = []
     best_score, best_positions = -np.inf, population[0]
@@ -208,8 +215,12 @@ def search(prompt: str, scorer: Scorer, params: SearchParams = SearchParams(), s
                                    perf_counter() - start))
             if evaluations >= budget:
                 break
-            population = spread(method.next_population(rng, params, population, scores, on_contour, geometry),
-                                params.spacing)
+            if slope is not None:
+                slope.limit = budget - evaluations - 1  # one drawing at least is left to score
+            population = method.next_population(rng, params, population, scores, on_contour, geometry, slope)
+            population = spread(population, params.spacing)
+            if slope is not None:
+                evaluations += slope.take()
     finally:
         evaluate.close()
     return Formation(positions=best_positions, prompt=prompt, score=best_score, contour=params.contour,

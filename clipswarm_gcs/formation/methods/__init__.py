@@ -23,6 +23,7 @@ from clipswarm_gcs.errors import UserError
 if TYPE_CHECKING:
     from clipswarm_gcs.formation.params import SearchParams
     from clipswarm_gcs.formation.render import Drawer
+    from clipswarm_gcs.formation.slope import Slope
 
 METHODS: dict[str, str] = {"paper": "clipswarm_gcs.formation.methods.paper",
                          "race": "clipswarm_gcs.formation.methods.race"}
@@ -43,11 +44,13 @@ class SearchMethod(Protocol):
         """Step 1: the (n, m, 2) formations scored first, all randomness from `rng`."""
 
     def next_population(self, rng: np.random.Generator, params: "SearchParams", population: np.ndarray,
-                        scores: np.ndarray, on_contour: np.ndarray, drawer: "Drawer") -> np.ndarray:
+                        scores: np.ndarray, on_contour: np.ndarray, drawer: "Drawer",
+                        slope: "Slope | None") -> np.ndarray:
         """(n, m, 2) formations scored `scores` (higher is better), with each robot's on-contour flag
         from its drawing (`drawer` draws as the scorer sees) -> the next (n', m, 2) population, all
         randomness from `rng`, inside the canvas; the loop then keeps its robots apart (`spread`), as it
-        does the first population's."""
+        does the first population's. `slope` gives score gradients where the scorer has them (else
+        None), and None where the budget cannot pay for them."""
 
 
 def check_method(name: str) -> None:

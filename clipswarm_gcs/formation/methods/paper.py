@@ -16,12 +16,17 @@ first population (step 1) is the shared `start.initial_population`.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import Drawer, region_outline
 from clipswarm_gcs.formation.start import initial_population, random_formations
 from clipswarm_gcs.formation.types import CANVAS
+
+if TYPE_CHECKING:
+    from clipswarm_gcs.formation.slope import Slope
 
 
 def selection_probabilities(scores: np.ndarray) -> np.ndarray:
@@ -113,7 +118,7 @@ class Paper:
         return initial_population(rng, params.population, params.robots, params.warm_start)
 
     def next_population(self, rng: np.random.Generator, params: SearchParams, population: np.ndarray,
-                        scores: np.ndarray, on_contour: np.ndarray, drawer: Drawer) -> np.ndarray:
+                        scores: np.ndarray, on_contour: np.ndarray, drawer: Drawer, slope: Slope | None) -> np.ndarray:
         top = np.argsort(-scores, kind="stable")[: params.best]
         return np.concatenate(list(next_parts(rng, params, population, scores, on_contour, top, drawer).values()))
 

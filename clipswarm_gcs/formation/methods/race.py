@@ -29,18 +29,41 @@ algorithm, as in Hyperband):
 4. Every `ROUND` iterations the worse half of the lineages is dropped, until
    one is left, which climbs on until the budget is spent.
 
+With a differentiable scorer (`slope`) every lineage's best also gets, every
+iteration, `GRADIENT_STEPS` children moved along its score's gradient, the
+largest robot move being the lineage's `reach` times each factor; `reach`
+becomes the winning child's, or halves when none won. A gradient costs
+`slope.GRADIENT_COST` evaluations, and these children come on top of the
+brood. Near a good formation the gradient says which of the 2m coordinates to
+move and how far, which random moves find one in hundreds of tries: on the
+bench it doubles the climb of most prompts.
+
+After `EPOCH` evaluations a second race starts from a fresh first population,
+and after two the better race's last lineage climbs on (the search keeps the
+best of all): climbing on from 8,000 to 20,000 gains a lineage 0.001-0.01,
+while the basins two races end in differ by 0.01-0.03, so a longer budget buys
+more by trying again than by climbing on. The second race climbs without the
+gradient: the gradient wins most prompts, but on a few (a circle, some
+squares) the lineages it speeds up early are not the ones that end best, and
+the gradient-free race, which finds those, is the other try.
+
 Nothing is scored twice (the scorer is deterministic), and a larger `--budget`
-continues the same search: the halvings do not depend on it.
+continues the same search: the halvings and restarts do not depend on it.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from typing import TYPE_CHECKING
+
 from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.start import initial_population
 from clipswarm_gcs.formation.types import CANVAS
+
+if TYPE_CHECKING:
+    from clipswarm_gcs.formation.slope import Slope
 
 BUDGET = 8_000
 """Evaluations a search spends by default: a tenth of Algorithm 1 with Table 1 (80,000)."""
@@ -70,6 +93,18 @@ MERGES = (2, 4, 8, 16)
 """How many improving moves a merged child adds up."""
 MERGED = 3
 """Merged children per lineage and iteration at most (the largest merges)."""
+GRADIENT_STEPS = (0.5, 1.0, 2.0)
+"""A lineage's gradient children: their largest robot move, as factors of the lineage's reach."""
+REACH = 0.5
+"""A new lineage's reach: the largest robot move of its middle gradient child, canvas units."""
+SMALLEST_REACH = 0.25
+"""Reach does not halve below this (canvas units: about a fifth of a pixel at 96 px). Finer gradient steps climb
+onto pixel-sized peaks that no random move can leave: with 0.01, circle, square and hexagon runs ended 0.001-0.01
+lower at 8,000 evaluations."""
+EPOCH = BUDGET
+"""Evaluations a race runs before the next starts; the second climbs without the gradient."""
+RACES = 2
+"""Races run one after the other; then the lineage of the best of them climbs on, with the gradient."""
 
 
 class Race:
@@ -80,10 +115,15 @@ class Race:
     def __init__(self) -> None:
         self.best = np.empty((0, 0, 2))  # (lineages, m, 2) each lineage's best formation
         self.best_scores = np.empty(0)
-        self.iteration = 0
+        self.reach = np.empty(0)  # each lineage's gradient step, canvas units
+        self.epoch = 0  # races run before this one
+        self.finals: list[tuple[np.ndarray, float, float]] = []  # each race's best lineage: formation, score, reach
+        self.iteration = 0  # of this epoch's race
+        self.spent = 0  # evaluations this epoch's race has spent
         self.lineage = np.empty(0, int)  # the lineage each child of the last brood belongs to
         self.moves = np.empty((0, 0, 2))  # each child's move from its lineage's best; zero for merged ones
         self.merged = np.empty(0, bool)  # each child is a merge of moves, already counted
+        self.step = np.empty(0)  # a gradient child's largest robot move; 0 for the others
 
     def budget(self, params: SearchParams) -> int:
         return BUDGET
@@ -92,17 +132,50 @@ class Race:
         return initial_population(rng, FIRST, params.robots, params.warm_start)
 
     def next_population(self, rng: np.random.Generator, params: SearchParams, population: np.ndarray,
-                        scores: np.ndarray, on_contour: np.ndarray, drawer: Drawer) -> np.ndarray:
+                        scores: np.ndarray, on_contour: np.ndarray, drawer: Drawer, slope: Slope | None) -> np.ndarray:
+        self.spent += len(population)
         if self.iteration == 0:
             top = np.argsort(-scores, kind="stable")[:LINEAGES]
             self.best, self.best_scores = population[top].copy(), scores[top].copy()
+            self.reach = np.full(len(top), REACH)
             merged: list[tuple[int, np.ndarray]] = []
         else:
+            self._adapt_reach(scores)
             merged = self._learn(population, scores)
             if self.iteration % ROUND == 0 and len(self.best) > 1:
                 merged = self._halve(merged)
+        if self.epoch < RACES and self.spent >= EPOCH:
+            merged = []
+            if self._end_race():
+                return self.first_population(rng, params)
         self.iteration += 1
-        return self._brood(rng, merged)
+        children = self._brood(rng, merged)
+        gradients = slope(self.best) if slope is not None and self.epoch != 1 else None
+        if gradients is None:
+            return children
+        self.spent += slope.cost * len(self.best)
+        return np.concatenate([children, self._follow(gradients)])
+
+    def _end_race(self) -> bool:
+        """Keep this race's best lineage; True if another race starts, else the best race's lineage climbs on."""
+        k = int(np.argmax(self.best_scores))
+        self.finals.append((self.best[k], self.best_scores[k], self.reach[k]))
+        self.epoch, self.spent = self.epoch + 1, 0
+        if self.epoch < RACES:
+            self.iteration = 0
+            return True
+        best, score, reach = max(self.finals, key=lambda final: final[1])
+        self.best, self.best_scores, self.reach = best[None], np.array([score]), np.array([reach])
+        return False
+
+    def _adapt_reach(self, scores: np.ndarray) -> None:
+        """Each lineage's reach: its best gradient child's step if that beat the lineage's best, else half."""
+        for k in range(len(self.best)):
+            rows = np.flatnonzero((self.lineage == k) & (self.step > 0))
+            if len(rows):
+                top = rows[np.argmax(scores[rows])]
+                won = scores[top] > self.best_scores[k]
+                self.reach[k] = self.step[top] if won else max(self.reach[k] / 2, SMALLEST_REACH)
 
     def _learn(self, population: np.ndarray, scores: np.ndarray) -> list[tuple[int, np.ndarray]]:
         """Each lineage's best from its children, and the merges of its improving moves."""
@@ -124,7 +197,7 @@ class Race:
         """Drop the worse half of the lineages (and their pending merges)."""
         keep = np.argsort(-self.best_scores, kind="stable")[: len(self.best) // 2]
         renumber = {int(old): new for new, old in enumerate(keep)}
-        self.best, self.best_scores = self.best[keep], self.best_scores[keep]
+        self.best, self.best_scores, self.reach = self.best[keep], self.best_scores[keep], self.reach[keep]
         return [(renumber[k], f) for k, f in merged if k in renumber]
 
     def _brood(self, rng: np.random.Generator, merged: list[tuple[int, np.ndarray]]) -> np.ndarray:
@@ -149,7 +222,22 @@ class Race:
         self.lineage = np.concatenate([np.array([k for k, _ in merged], int), lineage])
         self.moves = np.concatenate([np.zeros((len(merged), m, 2)), children - parents])
         self.merged = np.concatenate([np.ones(len(merged), bool), np.zeros(count, bool)])
+        self.step = np.zeros(len(out))
         return out
+
+    def _follow(self, gradients: np.ndarray) -> np.ndarray:
+        """Each lineage's gradient children (appended to the brood's bookkeeping): its best moved along its
+        gradient, the largest robot move reach x each of `GRADIENT_STEPS`."""
+        k, m, _ = self.best.shape
+        unit = gradients / np.maximum(np.abs(gradients).max(axis=(1, 2), keepdims=True), 1e-12)
+        step = self.reach[:, None] * np.array(GRADIENT_STEPS)[None]  # (k, steps)
+        children = np.clip(self.best[:, None] + step[..., None, None] * unit[:, None], 0.0, CANVAS).reshape(-1, m, 2)
+        lineage = np.repeat(np.arange(k), len(GRADIENT_STEPS))
+        self.lineage = np.concatenate([self.lineage, lineage])
+        self.moves = np.concatenate([self.moves, children - self.best[lineage]])
+        self.merged = np.concatenate([self.merged, np.zeros(len(children), bool)])
+        self.step = np.concatenate([self.step, step.ravel()])
+        return children
 
 
 def warp(rng: np.random.Generator, formations: np.ndarray, reach: np.ndarray) -> np.ndarray:

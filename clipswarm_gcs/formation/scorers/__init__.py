@@ -4,7 +4,9 @@ The search only ever sees a `Scorer`: it asks for its image size, draws the
 population at that size (so no scorer has to resize) and hands over batches of
 uint8 drawings. Anything with these four members plugs in: an open_clip model
 (`openclip.ClipScorer`), the bundled offline model (`bundled.load_bundled`) and
-the IoU test scorer with a known optimum (`iou.IouScorer`). A scorer may also
+the IoU test scorer with a known optimum (`iou.IouScorer`). A scorer whose
+score has a gradient in the drawing's pixels is `Differentiable` (the CLIP
+ones are, the IoU one is not): searches may then climb it. A scorer may also
 say `sees_colour = True` (open_clip models do): the formation's light colour is
 then the model's choice, from `encode_images` and `encode_texts` (`formation.colour`).
 
@@ -42,6 +44,15 @@ class Scorer(Protocol):
 
     def score(self, images: np.ndarray) -> np.ndarray:
         """(n, image_size, image_size) uint8 drawings (255 white) -> (n,) float scores."""
+
+
+@runtime_checkable
+class Differentiable(Scorer, Protocol):
+    """A scorer whose score has a gradient in its drawing's pixels: searches may then climb it (`slope.Slope`)."""
+
+    def pixel_gradient(self, images: np.ndarray) -> np.ndarray:
+        """(n, image_size, image_size) uint8 drawings -> (n, image_size, image_size) float32: each score's
+        derivative by each pixel's gray level."""
 
 
 def make_scorer(spec: str | None, precision: str = "auto", device: str | None = None) -> Scorer:

@@ -21,7 +21,6 @@ from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 
 from clipswarm_gcs.errors import UserError
@@ -142,15 +141,12 @@ class BundledScorer(ClipScorer):
         self._text = self._texts[0]
         self._temperature = 1.0 / float(self.model.logit_scale.exp())
 
-    def score(self, images: np.ndarray) -> np.ndarray:
-        if self._text is None:
-            raise RuntimeError("call set_prompt before score")
-        cos = self.encode_images(images) @ self._texts.T
+    def similarity(self, embeddings: torch.Tensor) -> torch.Tensor:
+        cos = embeddings @ self._texts.T
         if len(self._texts) == 1:
-            return cos[:, 0].cpu().numpy()
+            return cos[:, 0]
         t = self._temperature
-        rivals = t * torch.logsumexp(cos[:, 1:] / t, dim=1)
-        return (cos[:, 0] - rivals).cpu().numpy()
+        return cos[:, 0] - t * torch.logsumexp(cos[:, 1:] / t, dim=1)
 
 
 def scorer_from(model: torch.nn.Module, config: dict[str, Any], precision: str = "fp32",

@@ -213,7 +213,26 @@ class ClipScorer:
     def set_prompt(self, text: str) -> None:
         self._text = self.encode_texts([text])[0]
 
+    def similarity(self, embeddings: torch.Tensor) -> torch.Tensor:
+        """(n, d) unit image embeddings -> (n,) scores: the cosine with the prompt."""
+        return embeddings @ self._text
+
     def score(self, images: np.ndarray) -> np.ndarray:
         if self._text is None:
             raise RuntimeError("call set_prompt before score")
-        return (self.encode_images(images) @ self._text).cpu().numpy()
+        return self.similarity(self.encode_images(images)).cpu().numpy()
+
+    def pixel_gradient(self, images: np.ndarray) -> np.ndarray:
+        """(n, size, size) uint8 drawings -> (n, size, size) float32: each score's derivative by each pixel's
+        gray level (0-255), by autograd through the model (`scorers.Differentiable`)."""
+        if self._text is None:
+            raise RuntimeError("call set_prompt before pixel_gradient")
+        if images.ndim != 3 or images.shape[1:] != (self.image_size, self.image_size):
+            raise ValueError(f"pixel_gradient takes (n, {self.image_size}, {self.image_size}) gray drawings")
+        gray = torch.from_numpy(np.ascontiguousarray(images)).to(self.device).to(torch.float32)
+        gray = gray.unsqueeze(1).requires_grad_(True)
+        with torch.enable_grad(), self._autocast():
+            feats = self.model.encode_image(torch.addcmul(self._shift, gray, self._scale))
+            scores = self.similarity(F.normalize(feats.float(), dim=-1))
+            (grad,) = torch.autograd.grad(scores.sum(), gray)
+        return grad[:, 0].float().cpu().numpy()
