@@ -33,9 +33,10 @@ _PRECISION = typer.Option("auto", help="Scorer precision: fp32, bf16 (autocast: 
                                        "AMX or AVX512-BF16, slower where it must emulate it) or auto (bf16 "
                                        "where native).")
 _DEVICE = typer.Option(None, help="cpu or cuda (default: cuda when present).")
-_METHOD = typer.Option("paper", help="Search method: paper (CLIPSwarm's Algorithm 1 as published; 80,000 "
-                                      "evaluations) or race (local searches from the best first formations race, "
-                                      "the worse half dropped every few iterations; 8,000 evaluations, 10x faster).")
+_METHOD = typer.Option("race", help="Search method: race (local searches from the best first formations race, "
+                                     "the worse half dropped every few iterations, each climbing its score's "
+                                     "gradient where the scorer has one; 8,000 evaluations) or paper (CLIPSwarm's "
+                                     "Algorithm 1 as published; 80,000 evaluations).")
 _BUDGET = typer.Option(None, help="Evaluations the search may spend (race: 8000; paper: population x iterations, "
                                   "80000). A larger budget continues the same search.")
 _WARM_START = typer.Option("extended", help="First population: paper (the five predefined shapes and plain "

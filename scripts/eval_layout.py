@@ -1,7 +1,7 @@
 """Lights on the outline (issue 15): what re-placing the robots along the found contour changes, and what
 searching with the lights drawing changes.
 
-    python scripts/eval_layout.py                                  # the search's defaults (~50 min with the paper's)
+    python scripts/eval_layout.py                                  # Table 1's settings (~50 min)
     python scripts/eval_layout.py --population 400 --iterations 15 --threads 1  # reduced (~5 min)
     python scripts/eval_layout.py --population 200 --iterations 5 --drawings contour  # a quick check that it runs
     python scripts/eval_layout.py --param method=race --param budget=2000  # any SearchParams field
@@ -10,10 +10,11 @@ Runs the real search with the bundled scorer on the paper's nine prompts
 (`eval_formations.PROMPTS`, 70 robots, spacing 0 as there) and on the demo's
 8-robot "a diamond" (the demo fleet's spacing), once per drawing the scorer is
 shown (`--drawings`: the paper's contour drawing, the lights-only one), then
-`polish.choose_layout` with the same drawing. The search runs with
-`SearchParams`' defaults (method, warm start, Table 1) except what
-`--population` (scaled as `SearchParams.scaled` does), `--iterations` and
-`--param` say; the header names the method. Prints a markdown table: IoU of
+`polish.choose_layout` with the same drawing. The search is the paper's
+method (the one the README's layout table was measured with) with
+`SearchParams`' defaults (warm start, Table 1) except what `--population`
+(scaled as `SearchParams.scaled` does), `--iterations` and `--param` say
+(`--param method=race` for the default search); the header names the method. Prints a markdown table: IoU of
 the contour with the true shape (the formation's own contour kind, as
 eval_formations judges it) for the search's formation, the even layout and the
 polished even layout; the share of robots on the outline and the largest dark
@@ -116,7 +117,8 @@ def main() -> None:
     for drawing in args.drawings.split(","):
         for prompt, contour, robots, spacing in runs:
             t = time.perf_counter()
-            params = SearchParams.scaled(args.population, **{**dict(args.param), "iterations": args.iterations,
+            params = SearchParams.scaled(args.population, **{"method": "paper", **dict(args.param),
+                                                             "iterations": args.iterations,
                                                              "robots": robots, "contour": contour,
                                                              "spacing": spacing, "drawing": drawing})
             found = search(prompt, scorer, params, seed=args.seed)

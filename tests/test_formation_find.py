@@ -102,8 +102,8 @@ def test_no_warm_start_starts_from_uniform_formations_only(warm_start):
     assert found.params["warm_start"] == warm_start
 
 
-def test_paper_is_the_default_method_and_both_are_search_methods():
-    assert SearchParams().method == "paper" and SearchParams().warm_start == "extended"
+def test_race_is_the_default_method_and_both_are_search_methods():
+    assert SearchParams().method == "race" and SearchParams().warm_start == "extended"
     assert cli._METHOD.default == SearchParams().method  # the CLI's default is the search's
     for name in METHODS:
         assert isinstance(make_method(name), SearchMethod) and make_method(name).name == name

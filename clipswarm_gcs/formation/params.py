@@ -33,7 +33,7 @@ class SearchParams:
     contour: ContourKind = "hull"  # "hull" (the paper) | "alpha" (arXiv 2403.13467)
     drawing: DrawingKind = "contour"  # what the scorer sees: "contour" (the paper) | "lights" (render.py)
     warm_start: WarmStart = "extended"  # seed iteration 1 with: "paper" | "extended" | "none" (start.py)
-    method: str = "paper"  # what each population is and how it breeds the next (methods/): "paper" | "race"
+    method: str = "race"  # what each population is and how it breeds the next (methods/): "race" | "paper"
     batch_size: int = 64  # drawings per scorer call
     spacing: float = 0.0  # closest two robots may be, as a fraction of the formation's span (0: any)
     budget: int | None = None  # evaluations the search spends; None: the method's own (paper: n x iterations)
