@@ -32,7 +32,8 @@ algorithm, as in Hyperband):
 With a differentiable scorer (`slope`) every lineage's best also gets, every
 iteration, `GRADIENT_STEPS` children moved along its score's gradient, the
 largest robot move being the lineage's `reach` times each factor; `reach`
-becomes the winning child's, or halves when none won. A gradient costs
+becomes the winning child's (at most the largest of `STEPS`), or halves when
+none won. A gradient costs
 `slope.GRADIENT_COST` evaluations, and these children come on top of the
 brood. Near a good formation the gradient says which of the 2m coordinates to
 move and how far, which random moves find one in hundreds of tries: on the
@@ -169,13 +170,14 @@ class Race:
         return False
 
     def _adapt_reach(self, scores: np.ndarray) -> None:
-        """Each lineage's reach: its best gradient child's step if that beat the lineage's best, else half."""
+        """Each lineage's reach: its best gradient child's step if that beat the lineage's best (at most the largest
+        random step: the gradient is a local slope), else half."""
         for k in range(len(self.best)):
             rows = np.flatnonzero((self.lineage == k) & (self.step > 0))
             if len(rows):
                 top = rows[np.argmax(scores[rows])]
                 won = scores[top] > self.best_scores[k]
-                self.reach[k] = self.step[top] if won else max(self.reach[k] / 2, SMALLEST_REACH)
+                self.reach[k] = min(self.step[top], STEPS[1]) if won else max(self.reach[k] / 2, SMALLEST_REACH)
 
     def _learn(self, population: np.ndarray, scores: np.ndarray) -> list[tuple[int, np.ndarray]]:
         """Each lineage's best from its children, and the merges of its improving moves."""
