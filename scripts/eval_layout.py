@@ -14,10 +14,10 @@ shown (`--drawings`: the paper's contour drawing, the lights-only one), then
 method (the one the README's layout table was measured with) with
 `SearchParams`' defaults (warm start, Table 1) except what `--population`
 (scaled as `SearchParams.scaled` does), `--iterations` and `--param` say
-(`--param method=race` for the default search); the header names the method. Prints a markdown table: IoU of
-the contour with the true shape (the formation's own contour kind, as
-eval_formations judges it) for the search's formation, the even layout and the
-polished even layout; the share of robots on the outline and the largest dark
+(`--param method=race` for the default search); the header names the method.
+Prints a markdown table: IoU of the contour with the true shape (the
+formation's own contour kind, as eval_formations judges it) for the search's
+formation, the even layout and the polished even layout; the share of robots on the outline and the largest dark
 stretch over the even spacing, for the search's formation (on its outline)
 and the polished one (on the outline it draws itself; kept or not; nan where
 it could not be made); which was kept; the steady scores of the found, even

@@ -27,17 +27,17 @@ algorithm, as in Hyperband):
    the next iteration. Small gains mostly add up, also where two moves share
    robots (a warp moves them all), and one merged child is one evaluation.
 4. Every `ROUND` iterations the worse half of the lineages is dropped, until
-   one is left, which climbs on until the budget is spent.
+   one is left, which climbs on until the race ends (below).
 
 With a differentiable scorer (`slope`) every lineage's best also gets, every
 iteration, `GRADIENT_STEPS` children moved along its score's gradient, the
 largest robot move being the lineage's `reach` times each factor; `reach`
 becomes the winning child's (at most the largest of `STEPS`), or halves when
-none won. A gradient costs
-`slope.GRADIENT_COST` evaluations, and these children come on top of the
-brood. Near a good formation the gradient says which of the 2m coordinates to
-move and how far, which random moves find one in hundreds of tries: on the
-bench it doubles the climb of most prompts.
+none won. A gradient costs `slope.GRADIENT_COST` evaluations, and these
+children come on top of the brood. Near a good formation the gradient says
+which of the 2m coordinates to move and how far, which random moves find one
+in hundreds of tries: on the bench the diamond of seed 1 scores 0.310 at 8,000
+evaluations with it, 0.272 without.
 
 After `EPOCH` evaluations a second race starts from a fresh first population,
 and after two the better race's last lineage climbs on (the search keeps the
@@ -54,9 +54,9 @@ continues the same search: the halvings and restarts do not depend on it.
 
 from __future__ import annotations
 
-import numpy as np
-
 from typing import TYPE_CHECKING
+
+import numpy as np
 
 from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import Drawer
