@@ -11,7 +11,10 @@ NEXT        := .venv-next
 CHROMIUM    := /usr/bin/chromium
 SUDO        := $(if $(filter 0,$(shell id -u)),,sudo)
 
-.PHONY: demo test setup clean constraints
+MDI_NPM     := @mdi/svg@7.4.47
+FONT        := /usr/share/fonts/truetype/dejavu/DejaVuSans-Bold.ttf
+
+.PHONY: demo test setup clean constraints train-data
 
 setup: $(STAMP)
 
@@ -23,8 +26,17 @@ $(STAMP): pyproject.toml $(CONSTRAINTS)
 demo: $(STAMP)
 	$(BIN)/clipswarm-gcs fly "a diamond" --fleet sitl/fleet-fake.yaml
 
-test: $(STAMP) $(CHROMIUM)
+test: $(STAMP) $(CHROMIUM) $(FONT)
 	$(BIN)/python -m pytest
+
+# The bundled scorer's training sources (scripts/train_shape_clip.py): the `train` extra, Material Design's
+# aliases and tags (npm, into .train/), DejaVu Sans Bold for letters and digits (Debian).
+train-data: $(STAMP) $(FONT)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check $(if $(CONSTRAINTS),-c $(CONSTRAINTS)) -e '.[train]'
+	npm install --silent --no-audit --no-fund --prefix .train/npm $(MDI_NPM)
+
+$(FONT):
+	$(SUDO) apt-get install -y -q fonts-dejavu-core || { $(SUDO) apt-get update -q && $(SUDO) apt-get install -y -q fonts-dejavu-core; }
 
 # The view's browser tests drive Debian's Chromium, headless (apt, once per machine).
 $(CHROMIUM):

@@ -45,6 +45,8 @@ _WARM_START = typer.Option("extended", help="First population: paper (the five p
 _LAYOUT = typer.Option("outline", help="outline: after the search, re-place the robots along the contour found "
                                        "(corners kept, the rest evenly; kept only if the scorer agrees); found: "
                                        "the search's formation as it is.")
+_CONTOUR = typer.Option(None, help="Contour drawn through the robots: hull (the paper) or alpha (follows concave "
+                                    "outlines). Default: per prompt, the hull for a convex shape, alpha otherwise.")
 _DRAWING = typer.Option("contour", help="What the scorer is shown: contour (the paper: contour line and dots) or "
                                         "lights (the dots alone with a glow, as the audience sees the show).")
 
@@ -69,7 +71,7 @@ def formation(
     precision: str = _PRECISION,
     device: Optional[str] = _DEVICE,
     method: str = _METHOD,
-    contour: Optional[str] = typer.Option(None, help="hull (the paper, default) or alpha (concave shapes)."),
+    contour: Optional[str] = _CONTOUR,
     batch_size: Optional[int] = typer.Option(None, help="Drawings per scorer call (64)."),
     population: Optional[int] = typer.Option(None, help="--method paper: n, formations per iteration (Table 1: 1600)."),
     best: Optional[int] = typer.Option(None, help="--method paper: b, best formations kept (Table 1: 40)."),
@@ -241,6 +243,7 @@ def plan(
     warm_start: str = _WARM_START,
     layout: str = _LAYOUT,
     drawing: str = _DRAWING,
+    contour: Optional[str] = _CONTOUR,
 ) -> None:
     """Turn formations into a checked flight plan for the fleet (dry run: nothing flies)."""
     from rich.console import Console
@@ -263,7 +266,8 @@ def plan(
         shapes = find_formations(prompts, Console(stderr=True), clip=clip, precision=precision, device=device,
                                  seed=seed, vehicles=len(config.vehicles), fleet_name=str(fleet or "the built-in fleet"),
                                  spacing=required_spacing(config.show, config.limits), budget=budget,
-                                 iterations=iterations, method=method, warm_start=warm_start, layout=layout, drawing=drawing)
+                                 iterations=iterations, method=method, warm_start=warm_start, layout=layout, drawing=drawing,
+                                 contour=contour)
         for k, shape in enumerate(shapes):
             shape.save(out / f"formation-{k + 1}.json")
     result = plan_show(config, shapes, options)
@@ -315,6 +319,7 @@ def fly(
     warm_start: str = _WARM_START,
     layout: str = _LAYOUT,
     drawing: str = _DRAWING,
+    contour: Optional[str] = _CONTOUR,
     robots: Optional[int] = typer.Option(None, help="Robots in each formation [every vehicle of the fleet]."),
     budget: Optional[int] = _BUDGET,
     iterations: Optional[int] = typer.Option(None, help="--method paper: iterations of the search [50]."),
@@ -344,8 +349,8 @@ def fly(
     options = _flight_options(policy, rate, max_deviation, link_timeout, connect_timeout, preflight_timeout,
                               min_battery)
     search = dict(clip=clip, precision=precision, device=device, seed=seed, method=method, warm_start=warm_start,
-                  layout=layout, drawing=drawing, robots=robots, budget=budget, iterations=iterations,
-                  population=population)
+                  layout=layout, drawing=drawing, contour=contour, robots=robots, budget=budget,
+                  iterations=iterations, population=population)
     result = fly_show(prompts or [], fleet, formation_paths=formation or [], search=search, missions=missions,
                       options=options, dry_run=dry_run, live=live, console=Console(stderr=True),
                       view=(view_host, view_port) if view else None)

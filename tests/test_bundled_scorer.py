@@ -13,12 +13,10 @@ import torch
 
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers import PRECISIONS, Scorer, openclip
-from clipswarm_gcs.formation.scorers.bundled import (CONFIG_PATH, SCORER_ID, WEIGHTS_PATH, knows, load_bundled,
-                                                     out_of_vocabulary_note, read_config, rival_captions,
-                                                     scorer_from)
+from clipswarm_gcs.formation.scorers.bundled import (CONFIG_PATH, RIVALS, SCORER_ID, WEIGHTS_PATH, load_bundled,
+                                                     read_config, scorer_from)
 from clipswarm_gcs.formation.scorers.openclip import ClipScorer
-from clipswarm_gcs.formation.shapes import shape_named_in
-from clipswarm_gcs.formation.training_data import CLASSES
+from clipswarm_gcs.formation.shapes import SHAPES
 
 
 @pytest.fixture(scope="module")
@@ -73,8 +71,9 @@ def test_training_preprocessing_is_the_scorers(scorer):
     import sys
     from pathlib import Path
 
-    path = Path(__file__).parents[1] / "scripts" / "train_shape_clip.py"
-    spec = importlib.util.spec_from_file_location("train_shape_clip", path)
+    scripts = Path(__file__).parents[1] / "scripts"
+    sys.path.insert(0, str(scripts))  # the trainer's own modules (shape_library, vocabulary_data) sit beside it
+    spec = importlib.util.spec_from_file_location("train_shape_clip", scripts / "train_shape_clip.py")
     train = importlib.util.module_from_spec(spec)
     sys.modules["train_shape_clip"] = train
     spec.loader.exec_module(train)
@@ -82,28 +81,44 @@ def test_training_preprocessing_is_the_scorers(scorer):
     torch.testing.assert_close(train.to_input(torch.from_numpy(images)), scorer.prepare(images), atol=1e-5, rtol=0)
 
 
-def test_prompt_vocabulary_check():
-    assert shape_named_in("the contour of a drop") == "drop"
-    assert shape_named_in("an upside-down triangle") == "inverted triangle"  # the longer phrase wins
-    assert shape_named_in("a five-pointed star please") == "star"
-    assert knows("A Diamond") and not knows("a giraffe")
-    assert out_of_vocabulary_note("a diamond") is None
-    note = out_of_vocabulary_note("a giraffe")
-    assert "\n" not in note and "--clip" in note
+def test_the_vocabulary_holds_the_geometric_shapes_and_thousands_of_names(scorer):
+    v = scorer.vocabulary
+    assert set(SHAPES) <= set(v.names) and len(v) >= 1000
+    assert sum(len(p) for p in v.phrases) >= 3000
+    assert v.convex[v.names.index("square")] and not v.convex[v.names.index("star")]
 
 
-def test_rivals_keep_the_prompts_wording():
-    rivals = rival_captions("the contour of a drop")
-    assert len(rivals) == len(CLASSES) - 1
-    assert "the contour of a circle" in rivals and "the contour of a irregular blob" in rivals
-    assert not any("drop" in r for r in rivals)
-    assert rival_captions("a giraffe") == []
+def test_prompt_vocabulary_check(scorer):
+    v = scorer.vocabulary
+    assert v.named_in("the contour of a drop") == "drop"
+    assert v.named_in("an upside-down triangle") == "inverted triangle"  # the longer phrase wins
+    assert v.named_in("a five-pointed star please") == "star"
+    assert v.named_in("draw one star") == "star"  # "one" is no shape
+    assert v.named_in("a kitty") == v.named_in("a cat") == "cat"  # an alias reaches its shape
+    assert v.named_in("the letter K") == "letter K" and v.named_in("the number 7") == "number 7"
+    assert scorer.knows("A Diamond") and not scorer.knows("a zyzzyva")
+    assert scorer.out_of_vocabulary_note("a diamond") is None
+    note = scorer.out_of_vocabulary_note("a zyzzyva")
+    assert "\n" not in note and "--clip" in note and "nearest it knows:" in note
+
+
+def test_rivals_keep_the_prompts_wording_and_are_the_nearest_few(scorer):
+    rivals = scorer.rival_captions("the contour of a drop")
+    assert len(rivals) == RIVALS + 2 < len(scorer.vocabulary)
+    assert "the contour of a random scatter" in rivals and "the contour of a irregular blob" in rivals
+    assert all(r.startswith("the contour of a ") for r in rivals) and "the contour of a drop" not in rivals
+    assert len(scorer.rival_captions("a zyzzyva")) == RIVALS + 2
+
+
+def test_the_drawing_follows_the_prompts_shape(scorer):
+    assert scorer.suggested_contour("a square") == "hull"
+    assert [scorer.suggested_contour(p) for p in ("a star", "a cat", "the letter K", "a zyzzyva")] == ["alpha"] * 4
 
 
 def test_unknown_prompt_still_scores_and_says_so_once(scorer, caplog):
     images = Drawer(scorer.image_size).draw(np.random.default_rng(2).uniform(0, 100, (2, 20, 2))).images
     with caplog.at_level(logging.WARNING):
-        scorer.set_prompt("a giraffe")
+        scorer.set_prompt("a zyzzyva")
     assert len(caplog.records) == 1 and "--clip" in caplog.records[0].getMessage()
     assert np.isfinite(scorer.score(images)).all()
 
@@ -120,5 +135,5 @@ def test_precision_follows_the_one_bf16_rule_and_an_explicit_bf16_is_honoured(sc
 
 
 def test_each_config_read_is_its_own():
-    read_config()["vocab"].append("giraffe")
-    assert "giraffe" not in read_config()["vocab"]
+    read_config()["vocab"].append("zyzzyva")
+    assert "zyzzyva" not in read_config()["vocab"]

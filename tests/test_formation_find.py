@@ -65,7 +65,8 @@ def test_formation_plan_and_fly_make_the_scorer_alike_and_record_it(monkeypatch,
 
     monkeypatch.setattr(find, "make_scorer", make_scorer)
     search_args = ["--clip", "iou", "--precision", "fp32", "--device", "cpu", "--iterations", "1",
-                   "--method", "paper", "--warm-start", "paper", "--layout", "found", "--drawing", "lights"]
+                   "--method", "paper", "--warm-start", "paper", "--layout", "found", "--drawing", "lights",
+                   "--contour", "alpha"]
     runs = {
         "formation": (["formation", "a square", *search_args, "--robots", "8", "--out", tmp_path / "f"],
                       tmp_path / "f" / "formation.json"),
@@ -82,7 +83,22 @@ def test_formation_plan_and_fly_make_the_scorer_alike_and_record_it(monkeypatch,
     for command, p in params.items():
         assert (p["method"], p["warm_start"], p["robots"]) == ("paper", "paper", 8), command
         assert (p["layout"], p["layout_kept"], p["drawing"]) == ("found", "found", "lights"), command
+        assert p["contour"] == "alpha", command  # a square, drawn as asked, not as its shape would choose
         assert p["precision"] == "fp32" and p["device"] == "cpu", command  # what the scorer resolved (IoU: asked)
+
+
+def test_each_prompt_gets_its_shapes_drawing_unless_one_is_given():
+    assert [find.contour_for(p, IouScorer()) for p in ("a square", "a star", "a giraffe")] == ["hull", "alpha", "alpha"]
+
+    class Suggests(IouScorer):
+        def suggested_contour(self, prompt):
+            return "alpha"
+
+    assert find.contour_for("a square", Suggests()) == "alpha"  # the scorer's own choice wins
+    found = find.find_formations(["a square", "a star"], QUIET, clip="iou", iterations=1, **SMALL)
+    assert [f.params["contour"] for f in found] == ["hull", "alpha"]
+    [given] = find.find_formations(["a star"], QUIET, clip="iou", iterations=1, contour="hull", **SMALL)
+    assert given.params["contour"] == "hull"
 
 
 def test_each_formation_found_gets_its_colour():

@@ -15,12 +15,15 @@ batch of ten plain images, so it costs nothing beside the search). With
 along the contour found, polished with the scorer where it rates them lower
 (`polish.choose_layout`: at most `polish.BUDGET` tries, a few seconds), and kept
 only if the scorer agrees; one line says which was kept, on what scores and
-after how many evaluations, and the params record it.
+after how many evaluations, and the params record it. Unless `contour` is given,
+each prompt gets its own drawing (`contour_for`): a concave shape drawn as a
+hull is a blob.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import Any
 
 from rich.console import Console
@@ -32,8 +35,10 @@ from clipswarm_gcs.formation.layout import check_layout, search_spacing
 from clipswarm_gcs.formation.methods import check_method
 from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.polish import KEEP_TOLERANCE, LayoutChoice, choose_layout
+from clipswarm_gcs.formation.render import ContourKind
 from clipswarm_gcs.formation.scorers import Scorer, make_scorer
 from clipswarm_gcs.formation.search import Iteration, check_prompt, search, search_budget
+from clipswarm_gcs.formation.shapes import SHAPES, shape_named_in
 from clipswarm_gcs.formation.types import Formation
 
 
@@ -64,7 +69,8 @@ def find_formations(prompts: Sequence[str], console: Console, *, clip: str | Non
         scorer = make_scorer(clip, precision, device)
     found = []
     for prompt in prompts:
-        formation = search_live(prompt, scorer, params, seed, console, on_iteration)
+        chosen = params if "contour" in given else replace(params, contour=contour_for(prompt, scorer))
+        formation = search_live(prompt, scorer, chosen, seed, console, on_iteration)
         formation.params.update(precision=getattr(scorer, "precision", precision),
                                 device=str(getattr(scorer, "device", "cpu")), layout=layout, layout_kept="found")
         if layout == "outline":
@@ -78,6 +84,17 @@ def find_formations(prompts: Sequence[str], console: Console, *, clip: str | Non
         formation.colour = choose_colour(prompt, scorer)
         found.append(formation)
     return found
+
+
+def contour_for(prompt: str, scorer: Scorer) -> ContourKind:
+    """The drawing a prompt's search uses when none is given: the scorer's choice where it has one (the
+    bundled model knows which of its shapes are convex), else the hull only for a convex shape the
+    project knows by name, and the alpha shape, which follows concave outlines too, for everything else."""
+    suggest = getattr(scorer, "suggested_contour", None)
+    if suggest is not None:
+        return suggest(prompt)
+    name = shape_named_in(prompt)
+    return "hull" if name is not None and SHAPES[name].convex else "alpha"
 
 
 PAPER_SETTINGS = ("population", "iterations", "best", "sampled", "interior", "random", "lim")

@@ -4,13 +4,16 @@ The model is open_clip's own `CLIP` class built from the config in
 `clipswarm_gcs/models/shape_clip.json`, so the search scores with it exactly as
 with any pretrained open_clip model (`encode_image`, `encode_text`, logit scale).
 Its text side reads words, not BPE pieces: a word-level tokenizer over the
-caption vocabulary keeps the token table at ~140 rows instead of 49,408, and
-its unknown-word token doubles as the out-of-vocabulary check (`knows`).
+caption vocabulary keeps the token table at ~3,000 rows instead of 49,408.
 
-Scoring is the cosine with the prompt minus a soft maximum over rival captions
-(every other shape, a random scatter, a blob): the search then climbs towards
-drawings that are the prompt's shape *rather than* anything else, instead of
-towards whatever drawing happens to have a high raw cosine.
+The model knows the named silhouettes of its config (`ShapeVocabulary`: some
+1,500 shapes answering to several thousand names, each with the drawing the
+search should use). Scoring is the cosine with the prompt minus a soft maximum
+over rival captions (the prompt's nearest shapes by the text tower, a random
+scatter, a blob): the search then climbs towards drawings that are the
+prompt's shape *rather than* anything like it, instead of towards whatever
+drawing happens to have a high raw cosine. The rivals are a fixed number, so
+an evaluation costs the same whatever the size of the vocabulary.
 """
 
 from __future__ import annotations
@@ -25,8 +28,8 @@ import torch
 
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.scorers.openclip import ClipScorer, ImageNorm, resolve_device
-from clipswarm_gcs.formation.shapes import SHAPES, find_shape, shape_named_in, words
-from clipswarm_gcs.formation.training_data import CLASSES
+from clipswarm_gcs.formation.render import ContourKind
+from clipswarm_gcs.formation.shapes import words
 
 log = logging.getLogger(__name__)
 
@@ -37,6 +40,11 @@ SCORER_ID = "bundled:shape-clip"
 
 PAD, SOT, UNK = "<pad>", "<start>", "<unk>"
 EOT = "<end>"
+NEGATIVES = ("random scatter", "irregular blob")
+"""The classes that are no shape: rivals of every prompt."""
+RIVALS = 48
+"""Nearest shapes a prompt must beat (besides the negatives)."""
+LONGEST_PHRASE = 6
 
 
 class WordTokenizer:
@@ -73,39 +81,53 @@ class WordTokenizer:
         return out
 
 
+class ShapeVocabulary:
+    """The shapes the bundled model was trained on: their phrases, and the drawing each wants.
+
+    Phrases are matched as whole words, the longest first ("an upside-down
+    triangle" is the inverted triangle, not a triangle).
+    """
+
+    def __init__(self, shapes: list[dict[str, Any]]) -> None:
+        self.names = [s["name"] for s in shapes]
+        self.phrases = [list(s["phrases"]) for s in shapes]
+        self.convex = [bool(s["convex"]) for s in shapes]
+        self._lookup: dict[tuple[str, ...], int] = {}
+        for k, ph in enumerate(self.phrases):
+            for p in ph:
+                self._lookup.setdefault(tuple(words(p)), k)  # the trainer gives each phrase one class
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def find(self, prompt: str) -> tuple[int | None, int, int]:
+        """(shape index, start, end): the shape the prompt names and at which of its words, or (None, 0, 0)."""
+        w = words(prompt)
+        for n in range(min(LONGEST_PHRASE, len(w)), 0, -1):
+            for i in range(len(w) - n + 1):
+                k = self._lookup.get(tuple(w[i:i + n]))
+                if k is not None:
+                    return k, i, i + n
+        return None, 0, 0
+
+    def named_in(self, prompt: str) -> str | None:
+        """The name of the shape the prompt names, or None."""
+        k = self.find(prompt)[0]
+        return None if k is None else self.names[k]
+
+    def reworded(self, prompt: str, k: int) -> str:
+        """The prompt with its shape's words swapped for shape `k`'s name (the prompt's own wording kept)."""
+        own, i, j = self.find(prompt)
+        w = words(prompt)
+        phrase = self.names[k] if k < len(self) else NEGATIVES[k - len(self)]
+        return " ".join([*w[:i], phrase, *w[j:]]) if own is not None else f"a {phrase}"
+
+
 def build_model(model_cfg: dict[str, Any]) -> torch.nn.Module:
     """An open_clip `CLIP` with random weights from an open_clip-style model config."""
     from open_clip.model import CLIP
 
     return CLIP(**model_cfg)
-
-
-def knows(prompt: str) -> bool:
-    """True when the bundled model was trained on the shape the prompt names."""
-    return shape_named_in(prompt) is not None
-
-
-def out_of_vocabulary_note(prompt: str) -> str | None:
-    """One line for a prompt the bundled model does not know (None when it does)."""
-    if knows(prompt):
-        return None
-    some = ", ".join(list(SHAPES)[:8])
-    return (f"note: the bundled scorer knows {len(SHAPES)} shapes ({some}, ...) and none is named in "
-            f"{prompt!r}; the search goes on, but for open-vocabulary prompts use --clip ViT-B-32:openai "
-            f"or a local checkpoint")
-
-
-def rival_captions(prompt: str) -> list[str]:
-    """The prompt with its shape swapped for every other class: what it must beat, in its own wording.
-
-    Keeping the prompt's template and swapping only the shape means the margin
-    measures the shape, not the phrasing. A prompt naming no known shape has no rivals.
-    """
-    own, i, j = find_shape(prompt)
-    if own is None:
-        return []
-    w = words(prompt)
-    return [" ".join([*w[:i], c, *w[j:]]) for c in CLASSES if c != own]
 
 
 def read_config(path: Path = CONFIG_PATH) -> dict[str, Any]:
@@ -125,26 +147,63 @@ class BundledScorer(ClipScorer):
 
     score = cos(prompt) - T * logsumexp(cos(rivals) / T), with T = 1 / logit_scale:
     the log-odds (in cosine units) that the drawing is the prompt's shape rather
-    than another shape, a scatter or a blob. A prompt naming no known shape has
-    no rivals and scores by plain cosine, after one line saying so.
+    than one of its `RIVALS` nearest shapes, a scatter or a blob. Rivals keep the
+    prompt's wording and swap only the shape ("the contour of a drop" -> "the
+    contour of a circle"), so the margin measures shape, not phrasing.
     """
 
     sees_colour = False
     """Trained on black-and-white drawings: it knows no colour, so the colour choice uses its lexicon."""
 
+    def __init__(self, *args: Any, vocabulary: ShapeVocabulary, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.vocabulary = vocabulary
+        names = [f"a {n}" for n in vocabulary.names] + [f"a {n}" for n in NEGATIVES]
+        self._classes = self.encode_texts(names)
+        """Every class's caption embedded once: the prompt's nearest rivals are looked up here."""
+
+    def knows(self, prompt: str) -> bool:
+        """True when the prompt names a shape the model was trained on."""
+        return self.vocabulary.find(prompt)[0] is not None
+
+    def nearest(self, prompt: str, count: int, skip: int | None = None) -> list[int]:
+        """The `count` shapes whose names the text tower puts nearest the prompt (`skip` left out)."""
+        sims = self._classes[:len(self.vocabulary)] @ self.encode_texts([prompt])[0]
+        if skip is not None:
+            sims[skip] = -2.0
+        return sims.topk(min(count, len(self.vocabulary) - (skip is not None))).indices.tolist()
+
+    def out_of_vocabulary_note(self, prompt: str) -> str | None:
+        """One line for a prompt naming no shape the model knows (None when it names one)."""
+        if self.knows(prompt):
+            return None
+        near = ", ".join(self.vocabulary.names[k] for k in self.nearest(prompt, 5))
+        return (f"note: the bundled scorer knows {len(self.vocabulary):,} shapes and none is named in {prompt!r} "
+                f"(nearest it knows: {near}); the search goes on, but for open-vocabulary prompts use "
+                f"--clip ViT-B-32:openai or a local checkpoint")
+
+    def rival_captions(self, prompt: str) -> list[str]:
+        """The prompt reworded for its nearest shapes and the negatives: what it must beat."""
+        own = self.vocabulary.find(prompt)[0]
+        rivals = [*self.nearest(prompt, RIVALS, skip=own), len(self.vocabulary), len(self.vocabulary) + 1]
+        return [self.vocabulary.reworded(prompt, k) for k in rivals]
+
+    def suggested_contour(self, prompt: str) -> ContourKind:
+        """The drawing for the prompt's shape: the hull for a convex one, the alpha shape for the rest
+        (a concave shape drawn as a hull is a blob)."""
+        own = self.vocabulary.find(prompt)[0]
+        return "hull" if own is not None and self.vocabulary.convex[own] else "alpha"
+
     def set_prompt(self, text: str) -> None:
-        note = out_of_vocabulary_note(text)
+        note = self.out_of_vocabulary_note(text)
         if note:
             log.warning(note)
-        texts = [text, *rival_captions(text)]
-        self._texts = self.encode_texts(texts)
+        self._texts = self.encode_texts([text, *self.rival_captions(text)])
         self._text = self._texts[0]
         self._temperature = 1.0 / float(self.model.logit_scale.exp())
 
     def similarity(self, embeddings: torch.Tensor) -> torch.Tensor:
         cos = embeddings @ self._texts.T
-        if len(self._texts) == 1:
-            return cos[:, 0]
         t = self._temperature
         return cos[:, 0] - t * torch.logsumexp(cos[:, 1:] / t, dim=1)
 
@@ -155,7 +214,8 @@ def scorer_from(model: torch.nn.Module, config: dict[str, Any], precision: str =
     norm = config["image_norm"]
     return BundledScorer(model, tokenizer_from(config), ImageNorm(norm["size"], tuple(norm["mean"]),
                                                                   tuple(norm["std"])),
-                         device=torch.device(device), precision=precision, id=SCORER_ID)
+                         device=torch.device(device), precision=precision, id=SCORER_ID,
+                         vocabulary=ShapeVocabulary(config["shapes"]))
 
 
 def load_bundled(precision: str = "auto", device: str | None = None) -> BundledScorer:
