@@ -10,6 +10,7 @@ hint where click gives them, and exit code 2 too.
 from __future__ import annotations
 
 import contextlib
+import math
 import sys
 from pathlib import Path
 from typing import Optional
@@ -54,6 +55,16 @@ _DRAWING = typer.Option("contour", help="What the scorer is shown: contour (the 
 _VIEW_HOST = typer.Option(DEFAULT_HOST, help="With --view: address the page listens on (loopback: this machine "
                                               "only; 0.0.0.0 lets other machines watch).")
 _VIEW_PORT = typer.Option(DEFAULT_PORT, help="With --view: port of the page (0: any free port).")
+
+
+def _view_address(host: str, port: int) -> tuple[str, int]:
+    """--view-host and --view-port, checked before any long work: the view binds only after the search
+    and plan, and a bad address must not cost them."""
+    if not host.strip():
+        raise UserError("--view-host is empty; give an address, e.g. 127.0.0.1 (this machine only) or 0.0.0.0")
+    if not 0 <= port <= 65535:
+        raise UserError(f"--view-port {port} must be 0..65535 (0: any free port)")
+    return host, port
 
 
 @cli.command("formation")
@@ -147,6 +158,7 @@ def sitl_fake(
     from clipswarm_gcs.sim.fleet import FakeFleet, serve, sitl_specs
     from clipswarm_gcs.sim.params import param_assignments
 
+    address = _view_address(view_host, view_port)
     try:
         faults = fault_assignments(fault or [], list(range(1, count + 1)))
         specs = sitl_specs(count, port_base=port_base, bind_base=bind_base, single_port=single_port,
@@ -171,7 +183,7 @@ def sitl_fake(
             from clipswarm_gcs.view.server import ViewServer
             from clipswarm_gcs.view.truth import FakeFleetSource
 
-            url = viewing.enter_context(ViewServer(FakeFleetSource(fleet), view_host, view_port)).url
+            url = viewing.enter_context(ViewServer(FakeFleetSource(fleet), *address)).url
             console.print(f"view: {url} (the fake vehicles' truth)")
 
     try:
@@ -187,8 +199,9 @@ def sitl_px4(
     fleet: Path = typer.Option(..., help="Fleet/show YAML: instance i starts at the home of vehicle i, which "
                                          "needs PX4's sysid i+1 and port (14540+i; 14549 from instance 10)."),
     build: Optional[Path] = typer.Option(
-        None, help="PX4's build folder, holding bin/px4 (`make px4_sitl_sih` in PX4-Autopilot makes "
-                   "build/px4_sitl_sih). Default: the fleet file's sitl.build, else $CLIPSWARM_PX4_BUILD."),
+        None, help="PX4's build folder, holding bin/px4 (`make px4_sitl_default` in PX4-Autopilot makes "
+                   "build/px4_sitl_default; SIH is part of it). Default: the fleet file's sitl.build, "
+                   "else $CLIPSWARM_PX4_BUILD."),
     workdir: Optional[Path] = typer.Option(
         None, help="Folder for the instances' working directories instance_<i> (parameters, logs, "
                    "out.log, err.log). Default: the build folder, as PX4's own scripts do."),
@@ -295,6 +308,13 @@ def _flight_options(policy: str, rate: float, max_deviation: float, link_timeout
         raise UserError(f"unknown --policy {policy!r}; use one of: {', '.join(p.value for p in Policy)}") from None
     if not 2.0 < rate <= 100.0:
         raise UserError(f"--rate {rate:g} Hz must be above PX4's 2 Hz offboard minimum and at most 100 Hz")
+    for flag, value, unit in (("--max-deviation", max_deviation, "m"), ("--link-timeout", link_timeout, "s"),
+                              ("--connect-timeout", connect_timeout, "s"),
+                              ("--preflight-timeout", preflight_timeout, "s")):
+        if not (math.isfinite(value) and value > 0):
+            raise UserError(f"{flag} {value:g} {unit} must be a number above 0")
+    if not 0.0 <= min_battery <= 100.0:
+        raise UserError(f"--min-battery {min_battery:g} must be a percentage, 0..100")
     return FlightOptions(rate_hz=rate, policy=chosen, max_deviation_m=max_deviation, link_timeout_s=link_timeout,
                          connect_timeout_s=connect_timeout, preflight_timeout_s=preflight_timeout,
                          min_battery_pct=min_battery)
@@ -348,12 +368,13 @@ def fly(
 
     options = _flight_options(policy, rate, max_deviation, link_timeout, connect_timeout, preflight_timeout,
                               min_battery)
+    address = _view_address(view_host, view_port)
     search = dict(clip=clip, precision=precision, device=device, seed=seed, method=method, warm_start=warm_start,
                   layout=layout, drawing=drawing, contour=contour, robots=robots, budget=budget,
                   iterations=iterations, population=population)
     result = fly_show(prompts or [], fleet, formation_paths=formation or [], search=search, missions=missions,
                       options=options, dry_run=dry_run, live=live, console=Console(stderr=True),
-                      view=(view_host, view_port) if view else None)
+                      view=address if view else None)
     raise typer.Exit(result.exit_code)
 
 
@@ -383,17 +404,18 @@ def replay(
     from clipswarm_gcs.mission.replay import replay_report
 
     console = Console(stderr=True)
+    address = _view_address(view_host, view_port)
     if view and not fly_again:
         from clipswarm_gcs.view.server import serve_record
 
-        serve_record(record, view_host, view_port, console)
+        serve_record(record, *address, console)
         return
     if fly_again:
         from clipswarm_gcs.pipeline import refly_record
 
         options = _flight_options(policy, rate, max_deviation, 1.5, 15.0, 15.0, 30.0)
         result = refly_record(record, fleet, missions=missions, options=options, live=live, console=console,
-                              view=(view_host, view_port) if view else None)
+                              view=address if view else None)
         raise typer.Exit(result.exit_code)
     replay_report(record, out=out, plots=plots, animation=animate, fps=fps, console=console)
 

@@ -9,7 +9,7 @@ One YAML file (schema below, validated by pydantic) describes a whole show:
       - {name: drone-1, url: "udpin://127.0.0.1:14540", sysid: 1, home: {east: 0, north: 0}}
       - {url: "udpin://127.0.0.1:14541", sysid: 2, home: {lat: 47.39776, lon: 8.54566}}
     sitl: {kind: fake, count: 8, port_base: 14540, single_port: false, seed: 0, faults: {}}
-                                    # or {kind: px4, build: PX4-Autopilot/build/px4_sitl_sih}
+                                    # or {kind: px4, build: PX4-Autopilot/build/px4_sitl_default}
     show: {origin: {lat: 47.397742, lon: 8.545594, alt: 488}, heading: 0, plane: vertical,
            center: [0, 0], altitude: 25, size: 30, hold: 10}
     limits: {min_separation: 3, max_speed_xy: 10, max_speed_up: 2, ...}
@@ -111,9 +111,10 @@ class FakeSitl(_Model):
 
 class Px4Sitl(_Model):
     """PX4 SITL SIH instances to start before flying, one per listed vehicle: vehicle i is instance i,
-    so it needs PX4's sysid and port for i. `build`: PX4's build folder (`make px4_sitl_sih` in
-    PX4-Autopilot makes build/px4_sitl_sih), relative to the fleet file; if left out, the environment
-    variable CLIPSWARM_PX4_BUILD names it. `params`: PX4 parameters every instance boots with."""
+    so it needs PX4's sysid and port for i. `build`: PX4's build folder (`make px4_sitl_default` in
+    PX4-Autopilot makes build/px4_sitl_default, which runs SIH), relative to the fleet file; if left
+    out, the environment variable CLIPSWARM_PX4_BUILD names it. `params`: PX4 parameters every
+    instance boots with."""
 
     kind: Literal["px4"]
     build: Path | None = None

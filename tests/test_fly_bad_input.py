@@ -106,3 +106,18 @@ def test_a_folder_where_a_file_belongs(tmp_path):
         assert result.returncode == 2, result.stderr
         assert f"{what} {folder} is a folder" in _one_error_line(result)
     assert not (tmp_path / "m").exists() and not (tmp_path / "p").exists()
+
+
+def test_replay_of_an_unreadable_record(tmp_path):
+    """A record.jsonl.gz that is no gzip, or a record that is no JSON lines: one line naming the file, exit 2."""
+    for name, data, message in (("record.jsonl.gz", b'{"k": "header"}\n', "cannot be read as gzip"),
+                                ("record.jsonl", b"hello\nworld\n", "is not a clipswarm-gcs mission record"),
+                                ("record.jsonl", b"[1, 2]\n[3]\n", "is not a clipswarm-gcs mission record")):
+        folder = tmp_path / f"run-{len(list(tmp_path.iterdir()))}"
+        folder.mkdir()
+        (folder / name).write_bytes(data)
+        result = run_cli("replay", str(folder))
+        assert result.returncode == 2, result.stderr
+        line = _one_error_line(result)
+        assert message in line and str(folder / name) in line
+        assert not (folder / "replay").exists()

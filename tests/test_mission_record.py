@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gzip
 import json
 import time
 
@@ -124,6 +125,19 @@ def test_record_cut_mid_line_reads_up_to_the_cut(tmp_path):
     # Each flush wrote a setpoint line then a telemetry line; the cut fell in the 3rd telemetry line.
     assert len(rec.setpoints[1]) == 3
     assert len(rec.track(1)) == 2
+
+
+def test_gzipped_record_cut_mid_file_reads_up_to_the_cut(tmp_path):
+    """An archive cut short (copied while being written) reads as a cut plain record does."""
+    path = tmp_path / RECORD_NAME
+    _write_small_record(path, StepClock())
+    data = gzip.compress(path.read_bytes())
+    path.unlink()
+    (tmp_path / f"{RECORD_NAME}.gz").write_bytes(data[: int(len(data) * 0.6)])
+    rec = MissionRecord.load(tmp_path)
+    assert rec.truncated and rec.end is None and rec.plan == {"format": "test-plan", "duration": 2.0}
+    assert rec.notes and "cut off" in rec.notes[0]
+    assert 0 < len(rec.setpoints[1]) < 10
 
 
 def test_record_damaged_in_the_middle_is_an_error(tmp_path):

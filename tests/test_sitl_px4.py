@@ -51,7 +51,7 @@ while True:
 @pytest.fixture
 def build(tmp_path: Path) -> Path:
     """A PX4 build folder whose bin/px4 is the stand-in."""
-    folder = tmp_path / "PX4-Autopilot" / "build" / "px4_sitl_sih"
+    folder = tmp_path / "PX4-Autopilot" / "build" / "px4_sitl_default"
     (folder / "bin").mkdir(parents=True)
     (folder / "etc").mkdir()
     exe = folder / "bin" / "px4"
@@ -135,7 +135,7 @@ def test_build_folder_checks_say_how_to_build(build, tmp_path, monkeypatch):
                             (tmp_path, "has no executable bin/px4")):
         with pytest.raises(UserError, match=message) as err:
             find_build(folder, "--build")
-        assert "make px4_sitl_sih" in str(err.value)
+        assert "make px4_sitl_default" in str(err.value)
     monkeypatch.setenv(BUILD_ENV, str(build))
     assert find_build(None, "--build") == build
 
@@ -213,7 +213,7 @@ def test_sitl_px4_mistakes_are_one_line(build, tmp_path, started):
     fleet = _write(tmp_path / "fleet.yaml", _fleet_data(2))
     wrong = _fleet_data(2)
     wrong["vehicles"][1]["sysid"] = 5
-    for args, message in ((["--fleet", str(fleet), "--build", str(tmp_path / "nowhere")], "make px4_sitl_sih"),
+    for args, message in ((["--fleet", str(fleet), "--build", str(tmp_path / "nowhere")], "make px4_sitl_default"),
                           (["--fleet", str(fleet), "--build", str(tmp_path)], "has no executable bin/px4"),
                           (["--fleet", str(_write(tmp_path / "wrong.yaml", wrong)), "--build", str(build)],
                            "set its sysid: 2")):
@@ -227,7 +227,7 @@ def test_fly_with_a_px4_section_checks_it_before_anything_starts(build, tmp_path
     formation = str(diamond_file(tmp_path / "f.json", 2))
     wrong = _fleet_data(2, sitl={"kind": "px4", "build": str(build)})
     wrong["vehicles"][0]["url"] = "udpin://127.0.0.1:14600"
-    for data, message in ((_fleet_data(2, sitl={"kind": "px4", "build": "no-such-build"}), "make px4_sitl_sih"),
+    for data, message in ((_fleet_data(2, sitl={"kind": "px4", "build": "no-such-build"}), "make px4_sitl_default"),
                           (_fleet_data(2, sitl={"kind": "px4", "biuld": str(build)}), "sitl.biuld: unknown field"),
                           (wrong, "set its url: udpin://127.0.0.1:14540")):
         result = run_cli("fly", "a diamond", "--fleet", str(_write(tmp_path / "fleet.yaml", data)),

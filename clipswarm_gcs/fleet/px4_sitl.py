@@ -33,9 +33,11 @@ BUILD_ENV = "CLIPSWARM_PX4_BUILD"
 SIH_AUTOSTART = 10040
 """PX4_SYS_AUTOSTART of the SIH quadrotor airframe."""
 SIH_MODEL = "sihsim_quadx"
+"""PX4_SIM_MODEL that makes a px4_sitl_default build run SIH (there is no separate SIH build)."""
 STOP_GRACE_S = 10.0
 """How long stopped instances get to exit on SIGINT before they are killed."""
-HOW_TO_BUILD = "build it with `make px4_sitl_sih` in PX4-Autopilot and give its build/px4_sitl_sih"
+HOW_TO_BUILD = ("build it with `make px4_sitl_default` in PX4-Autopilot (SIH is part of it) and give its "
+                "build/px4_sitl_default")
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,7 @@ import math
 import os
 import threading
 import time
+import zlib
 from collections import defaultdict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -288,14 +289,21 @@ class MissionRecord:
         notes: list[str] = []
         for i, line in enumerate(text_lines):
             try:
-                objs.append(json.loads(line))
+                obj = json.loads(line)
             except (json.JSONDecodeError, UnicodeDecodeError):
-                if i == len(text_lines) - 1:
-                    truncated = True
-                    notes.append(f"line {i + 1} is cut off; read up to line {i}")
-                    break
-                raise UserError(f"mission record {path} is damaged at line {i + 1} (not JSON); "
-                                "only a cut-off last line can be skipped") from None
+                obj = None
+            if isinstance(obj, dict):
+                objs.append(obj)
+                continue
+            if i == 0:
+                raise UserError(f"{path} is not a clipswarm-gcs mission record (its first line is no JSON object); "
+                                f"give a mission folder or the {RECORD_NAME} a flight wrote")
+            if i == len(text_lines) - 1:
+                truncated = True
+                notes.append(f"line {i + 1} is cut off; read up to line {i}")
+                break
+            raise UserError(f"mission record {path} is damaged at line {i + 1} (not a JSON object); "
+                            "only a cut-off last line can be skipped")
         if truncated and not notes:
             notes.append(f"the file does not end with a newline; read {len(objs)} lines")
         if not objs or objs[0].get("k") != "header" or objs[0].get("format") != FORMAT:
@@ -330,9 +338,22 @@ class MissionRecord:
 
 
 def read_maybe_gzipped(path: Path) -> bytes:
-    """A file's bytes, decompressed when its name ends in .gz (archived records and data)."""
-    raw = path.read_bytes()
-    return gzip.decompress(raw) if path.suffix == ".gz" else raw
+    """A file's bytes, decompressed when its name ends in .gz (archived records and data). A .gz cut
+    short gives what it holds up to the cut, as a cut plain file does; one that cannot be read or is
+    no gzip at all is a `UserError`."""
+    try:
+        raw = path.read_bytes()
+    except OSError as err:
+        raise UserError(f"cannot read {path}: {err.strerror}") from None
+    if path.suffix != ".gz":
+        return raw
+    try:
+        return gzip.decompress(raw)
+    except EOFError:  # cut short (copied while being written, a broken download): keep what is there
+        return zlib.decompressobj(wbits=zlib.MAX_WBITS | 16).decompress(raw)
+    except (gzip.BadGzipFile, zlib.error) as err:
+        raise UserError(f"{path} cannot be read as gzip ({err}); a plain file must not end in .gz: "
+                        "rename it, or copy it again if it is a broken archive") from None
 
 
 def resolve_record(path: str | Path) -> Path:
