@@ -68,7 +68,7 @@ def cases(which: str, lib: shape_library.Library, seed: int) -> list[dict]:
             if c is None:
                 print(f"  no class answers {prompt!r}: left out")
                 continue
-            pool.append((prompt, c.polygons[-1]))
+            pool.append((prompt, c.polygons[0]))
         others = [c.polygons[0] for c in lib.classes]
     out = []
     for i, (prompt, poly) in enumerate(pool):

@@ -131,9 +131,10 @@ def build_model(model_cfg: dict[str, Any]) -> torch.nn.Module:
 
 
 def read_config(path: Path = CONFIG_PATH) -> dict[str, Any]:
-    """The shipped config: open_clip model config, tokenizer vocabulary, preprocessing.
+    """The shipped config: open_clip model config, tokenizer vocabulary, the shapes and their phrases,
+    preprocessing.
 
-    Read afresh on every call (a few kB, once per model load), so that no
+    Read afresh on every call (a few hundred kB, once per model load), so that no
     caller can change what the next one gets."""
     return json.loads(path.read_text())
 
