@@ -1,6 +1,7 @@
 """Search-loop throughput against the raw image encoder, in one run.
 
-For an open_clip model with random weights (no download), per precision:
+For an open_clip model with random weights (no download), or the bundled model
+(`--model bundled`), per precision:
   raw  - `encode_image` on ready, normalised tensors, batch after batch;
   loop - the whole search (`search()`: draw, normalise, encode, select, breed),
          evaluations per second over its iterations.
@@ -17,6 +18,7 @@ Prints a markdown table.
 
     .venv/bin/python scripts/bench_scorer.py                   # ViT-B-32, fp32 and bf16, hull and alpha
     .venv/bin/python scripts/bench_scorer.py --precisions bf16 --contours hull
+    .venv/bin/python scripts/bench_scorer.py --model bundled --precisions fp32 --population 1024  # the offline default
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ import torch
 
 from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import Drawer
+from clipswarm_gcs.formation.scorers.bundled import load_bundled
 from clipswarm_gcs.formation.scorers.openclip import ClipScorer, ImageNorm, resolve_device
 from clipswarm_gcs.formation.search import Iteration, search
 from clipswarm_gcs.formation.slope import Slope
@@ -86,7 +89,7 @@ def search_loop(scorer: ClipScorer, params: SearchParams) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", default="ViT-B-32")
+    ap.add_argument("--model", default="ViT-B-32", help="an open_clip model name (random weights) or bundled")
     ap.add_argument("--precisions", nargs="+", default=["fp32", "bf16"])
     ap.add_argument("--contours", nargs="+", default=["hull", "alpha"])
     ap.add_argument("--device", default=None)
@@ -104,9 +107,11 @@ def main() -> None:
                         random=max(0, args.population - 28 * best - sampled), iterations=args.iterations,
                         batch_size=args.batch_size, method="paper")
     torch.manual_seed(0)
-    model = open_clip.create_model(args.model, pretrained=None)
-    tokenizer = open_clip.get_tokenizer(args.model)
-    print(f"{args.model} random weights on {device} ({platform.machine()} "
+    bundled = args.model == "bundled"
+    if not bundled:
+        model = open_clip.create_model(args.model, pretrained=None)
+        tokenizer = open_clip.get_tokenizer(args.model)
+    print(f"{args.model} {'as shipped' if bundled else 'random weights'} on {device} ({platform.machine()} "
           f"{torch.backends.cpu.get_cpu_capability()}, {os.cpu_count()} cores, torch {torch.__version__}, "
           f"{torch.get_num_threads()} threads); "
           f"batch {args.batch_size}, loop: n={base.population} m={base.robots} x {base.iterations} iterations\n")
@@ -114,8 +119,9 @@ def main() -> None:
           "| encoder, ms/image | drawing, ms/formation | gradient, ms/formation (/ encoder) |")
     print("|---|---|---|---|---|---|---|---|---|")
     for precision in args.precisions:
-        scorer = ClipScorer(model, tokenizer, ImageNorm.from_model(model), device=device, precision=precision,
-                            id=f"{args.model}:random")
+        scorer = (load_bundled(precision, str(device)) if bundled else
+                  ClipScorer(model, tokenizer, ImageNorm.from_model(model), device=device, precision=precision,
+                             id=f"{args.model}:random"))
         for contour in args.contours:
             before = raw_encoder(scorer, args.raw_images // 2, args.batch_size)
             loop = search_loop(scorer, SearchParams(**{**base.__dict__, "contour": contour}))

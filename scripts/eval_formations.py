@@ -34,8 +34,8 @@ from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers.bundled import load_bundled
 from clipswarm_gcs.formation.search import search
-from clipswarm_gcs.formation.shapes import perimeter_points, place, shape_named_in
-from clipswarm_gcs.formation.training_data import SHAPES, contour_ious
+from clipswarm_gcs.formation.judge import contour_ious
+from clipswarm_gcs.formation.shapes import SHAPES, perimeter_points, place, shape_named_in
 from clipswarm_gcs.formation.types import CANVAS
 
 PROMPTS: tuple[tuple[str, str], ...] = (

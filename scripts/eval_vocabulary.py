@@ -12,7 +12,7 @@ Two sets of cases, each a prompt and the silhouette it should give:
 
 Each case runs `find_formations`, the commands' own search (the default race, 8,000 evaluations,
 the drawing chosen per prompt, the layout polish), at each robot count. Its found outline is
-centred and scaled to area 1 (`training_data.normalized_contour_mask`, 160 px) and compared by IoU
+centred and scaled to area 1 (`judge.normalized_contour_mask`, 160 px) and compared by IoU
 with the case's silhouette and with 20 other silhouettes of the same set (drawn by seed):
 recognised when its own is the highest. Prints a line per search and a summary table
 (recognition top-1, median IoU, time per prompt); `--figure` draws 24 found formations beside
@@ -34,7 +34,7 @@ from rich.console import Console
 import shape_library
 from clipswarm_gcs.formation.find import find_formations
 from clipswarm_gcs.formation.shapes import polygon_mask
-from clipswarm_gcs.formation.training_data import JUDGE_EXTENT, JUDGE_RES, normalized_contour_mask
+from clipswarm_gcs.formation.judge import JUDGE_EXTENT, JUDGE_RES, normalized_contour_mask
 
 EVERYDAY = (
     # animals

@@ -32,7 +32,7 @@ import numpy as np
 from clipswarm_gcs.colour import NAMED
 from clipswarm_gcs.formation.colour import SYNONYMS
 from clipswarm_gcs.formation.shapes import SHAPES, normalize_polygon, polygon_mask, words
-from clipswarm_gcs.formation.training_data import FILLERS, TEMPLATES
+from captions import FILLERS, TEMPLATES
 
 RES = 256
 """Side of the raster each SVG is filled into."""

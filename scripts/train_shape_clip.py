@@ -1,7 +1,9 @@
 """Train the bundled shape CLIP on the shape library's named silhouettes, and write it into the package.
 
-    make train-data                               # the sources: pip `.[train]`, npm @mdi/svg, DejaVu fonts
-    .venv/bin/python scripts/train_shape_clip.py  # version 8, from version 7's towers
+    make train-data                      # the sources: pip `.[train]`, npm @mdi/svg, DejaVu fonts
+    mkdir -p .train/v7 && for f in shape_clip.json shape_clip.safetensors; do
+        git show 5f32a04:clipswarm_gcs/models/$f > .train/v7/$f; done    # version 7, where version 8 starts
+    .venv/bin/python scripts/train_shape_clip.py --start .train/v7 --steps 1300   # version 8 (the shipped one)
 
 Every step trains on fresh judged drawings from `vocabulary_data.VocabularyData`
 (robots on and inside every class's outline, morphs from the warm-start shapes,
@@ -12,18 +14,19 @@ per-class anchors: images against all anchors (soft targets), a few hundred
 captions against all anchors (their class), and images against those captions
 (the margin the scorer takes at run time, over the classes the step worded).
 
-Both towers start from the shipped version 7 (`--scratch`: random): its image
-tower already reads the search's drawings, and the words the two vocabularies
-share keep their rows.
+Both towers start from version 7 (`--start`, the last model trained on the 32
+geometric shapes alone; `--scratch`: random): its image tower already reads
+the search's drawings, and the words the two vocabularies share keep their rows.
 
 `--rounds` then hardens the model against the search, as version 7 was: each
 round runs short race searches with the current model (the paper's prompts and
-random classes), lets the judge label their winners, and trains on on fresh
+random classes), lets the judge label their winners, and trains on fresh
 drawings plus every winner mined so far. `--resume DIR` starts from a checkpoint
 of this script and runs only the rounds.
 
-The checkpoint is written into clipswarm_gcs/models/ every `--save-every`
-steps and at the end, with the library's classes, phrases and drawing kinds.
+The checkpoint is written into `--out` (the package's models/) every
+`--save-every` steps and at the end, with the library's classes, phrases and
+drawing kinds.
 """
 
 from __future__ import annotations
@@ -31,7 +34,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import re
 import time
 from pathlib import Path
 
@@ -42,9 +44,8 @@ from safetensors.torch import load_file, save_file
 
 import shape_library
 from clipswarm_gcs.formation.scorers.bundled import CONFIG_PATH, WEIGHTS_PATH, WordTokenizer, build_model
-from clipswarm_gcs.formation.shapes import words
-from clipswarm_gcs.formation.training_data import FILLERS, NEGATIVES, TEMPLATES
-from vocabulary_data import BLOB, SCATTER, VocabularyData
+from captions import BLOB, NEGATIVES, SCATTER, Captions
+from vocabulary_data import VocabularyData
 
 IMAGE_SIZE = 96
 VERSION = 8
@@ -60,33 +61,6 @@ def model_config(vocab_size: int) -> dict:
         "vision_cfg": {"image_size": IMAGE_SIZE, "layers": [1, 1, 1, 1], "width": 16, "head_width": 32},
         "text_cfg": {"context_length": 16, "vocab_size": vocab_size, "width": 128, "heads": 4, "layers": 2},
     }
-
-
-class Captions:
-    """Captions for every class: its phrases in the templates, sometimes with a filler word."""
-
-    def __init__(self, names: list[str], phrases: list[list[str]]) -> None:
-        self.names, self.phrases = names, phrases
-
-    def caption(self, k: int, rng: np.random.Generator, fillers: float = 0.15) -> str:
-        ph = self.phrases[k]
-        phrase = ph[0] if rng.random() < 0.4 else ph[rng.integers(len(ph))]
-        if phrase.startswith(("the ", "a ", "an ")) or k >= len(self.names) - 2:
-            text = phrase
-        else:
-            text = TEMPLATES[rng.integers(len(TEMPLATES))].format(phrase)
-            text = re.sub(r"\ba (?=[aeiou])", "an ", text)
-        if rng.random() < fillers:
-            w = text.split()
-            w.insert(int(rng.integers(len(w) + 1)), FILLERS[rng.integers(len(FILLERS))])
-            text = " ".join(w)
-        return text
-
-    def vocabulary(self) -> list[str]:
-        vocab = {w for t in TEMPLATES for w in words(t.format(""))} | set(FILLERS) | {"an"}
-        for ph in self.phrases:
-            vocab |= {w for p in ph for w in words(p)}
-        return sorted(vocab)
 
 
 class Stream(torch.utils.data.IterableDataset):
@@ -181,6 +155,7 @@ def main() -> None:
     ap.add_argument("--lr", type=float, default=1e-3, help="peak learning rate")
     ap.add_argument("--batch", type=int, default=128, help="drawings a step")
     ap.add_argument("--extra-classes", type=int, default=256, help="classes worded a step beyond the batch's own")
+    ap.add_argument("--start", type=Path, default=WEIGHTS_PATH.parent, help="version 7's folder (its two files)")
     ap.add_argument("--scratch", action="store_true", help="random towers instead of version 7's")
     ap.add_argument("--resume", type=Path, help="a checkpoint folder of this script: skip the main run")
     ap.add_argument("--rounds", type=int, default=0, help="search-hardening rounds after the main run")
@@ -217,10 +192,11 @@ def main() -> None:
         train["resumed_from"] = previous["train"]
         model.load_state_dict(load_file(str(args.resume / WEIGHTS_PATH.name)))
     elif not args.scratch:
-        old = json.loads(CONFIG_PATH.read_text())
+        old = json.loads((args.start / CONFIG_PATH.name).read_text())
         if old["version"] != 7:
-            raise SystemExit(f"version 7 is not in the package (found {old['version']}): git checkout it or use --scratch")
-        print(f"from version 7: {from_version_7(model, tok, old, load_file(str(WEIGHTS_PATH)))} word rows kept")
+            raise SystemExit(f"{args.start} holds version {old['version']}, not 7: see this script's help")
+        state = load_file(str(args.start / WEIGHTS_PATH.name))
+        print(f"from version 7: {from_version_7(model, tok, old, state)} word rows kept")
     print(f"{sum(p.numel() for p in model.parameters()) / 1e6:.2f} M parameters, vocabulary {tok.vocab_size}, "
           f"{len(names)} classes")
 
@@ -296,14 +272,14 @@ def mine(model, config: dict, judge, names: list[str], rng: np.random.Generator,
     scorer = scorer_from(model, config, precision="fp32")
     images, targets = [], []
     half = args.mine_searches // 2
-    prompts = [*rng.choice(MINE_PROMPTS, half), *(f"a {names[k]}" for k in rng.integers(len(names) - 2, size=half))]
+    prompts = [*map(str, rng.choice(MINE_PROMPTS, half)), *(f"a {names[k]}" for k in rng.integers(len(names) - 2, size=half))]
     for prompt in prompts:
         contour = scorer.suggested_contour(prompt)
         params = SearchParams(robots=int(rng.choice([40, 70, 70])), contour=contour, method="race",
                               budget=args.mine_budget)
         found = []
         search(prompt, scorer, params, seed=int(rng.integers(1 << 30)), progress=lambda it: found.append(it.best_positions))
-        forms = np.stack(found[4::2])  # every other iteration's best from the fourth: distinct winners
+        forms = np.stack(found[4::2] or found[-1:])  # every other iteration's best from the fourth: distinct winners
         t = judge.soft_targets(judge.ious(forms, contour))
         images.append(Drawer(IMAGE_SIZE, contour).draw(forms).images.copy())
         targets.append(t)

@@ -1,11 +1,15 @@
 """Judged formation drawings over the whole shape library: the bundled scorer's training stream.
 
-The recipe is `formation.training_data.FormationData`'s (robots on and inside an
-outline, morphs from the warm-start shapes, scatters and blobs, the search's own
-`Drawer`), widened from 32 polygons to every class of `shape_library`. The judge
-too is the same measure (IoU of the drawn contour with each outline, equal area,
-upright), at 64 px so that one chunk is judged against thousands of outlines in
-one matrix product; a class's IoU is its best outline's.
+The recipe (version 7's, widened from 32 polygons to every class of
+`shape_library`): robots on and inside an outline, morphs from the warm-start
+shapes, scatters and blobs, all drawn by the search's own `Drawer`, as contours
+or as lights. Every drawing is labelled by the judge, not by the recipe that
+made it (`formation.judge`: IoU of the drawn contour with each outline, equal
+area, upright, here at 64 px so that one chunk meets thousands of outlines in
+one matrix product; a class's IoU is its best outline's), as a soft target: a
+drawing halfway between two shapes is partly both, so the score rises smoothly
+as a formation morphs towards the prompt's shape, which is the slope the
+search climbs.
 """
 
 from __future__ import annotations
@@ -14,17 +18,127 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from clipswarm_gcs.formation.judge import CONCAVE_IOU, JUDGE_EXTENT, POSITIVE_IOU, normalized_contour_mask
 from clipswarm_gcs.formation.render import ContourKind, Drawer, DrawingKind
-from clipswarm_gcs.formation.shapes import PREDEFINED, polygon_mask
-from clipswarm_gcs.formation.training_data import (BLOB_GAP, BLOB_TEMPERATURE, SHAPE_TEMPERATURE, CONCAVE_IOU,
-                                                   POSITIVE_IOU, _blob_polygon, _distorted, _on_and_inside,
-                                                   _rotate_stretch, morph, normalized_contour_mask,
-                                                   place_on_canvas, scatter)
+from clipswarm_gcs.formation.shapes import (PREDEFINED, interior_points, normalize_polygon, perimeter_points, place,
+                                            polygon_mask)
+from clipswarm_gcs.formation.types import CANVAS
 from shape_library import Library
 
 JUDGE_RES = 64
-JUDGE_EXTENT = 1.6
-SCATTER, BLOB = "random scatter", "irregular blob"
+"""The training judge's grid: coarser than `judge.JUDGE_RES` so that a chunk meets thousands of outlines in one
+product."""
+BLOB_GAP = 0.08
+"""A drawing is mostly a blob when its best IoU is this far below that class's bar."""
+SHAPE_TEMPERATURE = 0.015
+"""Soft targets: IoU units per e-fold of odds between two shapes (0.015: 0.03 IoU apart -> 88 % / 12 %)."""
+BLOB_TEMPERATURE = 0.02
+"""Soft targets: IoU units per e-fold of odds between "some shape" and a blob."""
+
+
+# --------------------------------------------------------------------------- point sets
+
+def _points_along(poly: np.ndarray, fractions: np.ndarray) -> np.ndarray:
+    """Points at the given arc-length fractions (0..1) of a closed polygon."""
+    closed = np.vstack([poly, poly[:1]])
+    seg = np.linalg.norm(np.diff(closed, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    s = fractions % 1.0 * cum[-1]
+    i = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
+    t = ((s - cum[i]) / np.maximum(seg[i], 1e-12))[:, None]
+    return closed[i] * (1 - t) + closed[i + 1] * t
+
+
+def on_and_inside(poly: np.ndarray, robots: int, on_contour: float, rng: np.random.Generator) -> np.ndarray:
+    """Robots on a polygon's outline (evenly or randomly spaced) and the rest uniformly inside it."""
+    n_edge = int(np.clip(round(robots * on_contour), 3, robots))
+    if rng.random() < 0.5:
+        edge = perimeter_points(poly, n_edge, offset=rng.uniform())
+    else:
+        edge = _points_along(poly, np.sort(rng.uniform(size=n_edge)))
+    if robots == n_edge:
+        return edge
+    return np.vstack([edge, interior_points(poly, robots - n_edge, rng)])
+
+
+def blob_polygon(rng: np.random.Generator) -> np.ndarray:
+    """A random star-shaped outline: a circle whose log-radius is a few random harmonics."""
+    a = np.linspace(0, 2 * np.pi, 72, endpoint=False)
+    k = np.arange(1, 7)[:, None]
+    amp = rng.normal(0, 0.32, (6, 1)) / k**0.8
+    logr = (amp * np.cos(k * a + rng.uniform(0, 2 * np.pi, (6, 1)))).sum(0)
+    return normalize_polygon(np.exp(logr)[:, None] * np.stack([np.cos(a), np.sin(a)], 1))
+
+
+def distorted(poly: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """A vocabulary outline bent out of shape: smooth radial noise, a stretch, a shear or a dented vertex."""
+    p = perimeter_points(poly, 80)
+    how = rng.integers(4)
+    if how == 0:
+        a = np.arctan2(p[:, 1], p[:, 0])
+        k = np.arange(1, 5)[:, None]
+        bend = (rng.normal(0, 0.18, (4, 1)) * np.cos(k * a + rng.uniform(0, 6.3, (4, 1)))).sum(0)
+        p = p * np.exp(bend)[:, None]
+    elif how == 1:
+        p = p * np.exp(rng.choice([-1, 1]) * rng.uniform(0.25, 0.6) * np.array([1, -1]))
+    elif how == 2:
+        p = p @ np.array([[1, rng.uniform(-0.7, 0.7)], [0, 1]])
+    else:
+        c = p[rng.integers(len(p))]
+        w = np.exp(-np.sum((p - c) ** 2, 1) / (2 * rng.uniform(0.2, 0.5) ** 2))[:, None]
+        p = p + w * rng.normal(0, 0.45, 2)
+    return normalize_polygon(p)
+
+
+def rotate_stretch(pts: np.ndarray, rng: np.random.Generator, max_deg: float, max_stretch: float) -> np.ndarray:
+    """A small rotation and aspect change: variations that keep an upright shape the same shape."""
+    t = np.deg2rad(rng.uniform(-max_deg, max_deg))
+    s = np.exp(rng.uniform(-max_stretch, max_stretch))
+    rot = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+    return pts @ rot.T * np.array([s, 1 / s])
+
+
+def place_on_canvas(pts: np.ndarray, rng: np.random.Generator, canvas: float = CANVAS) -> np.ndarray:
+    """Scale and move a shape-unit point set to a random size and position that fits the canvas."""
+    scaled = place(pts, 2 * rng.uniform(0.2, 0.48) * canvas, np.zeros(2))
+    ext = np.ptp(scaled, axis=0) / 2
+    room = np.maximum(canvas / 2 - ext - 1.0, 0)
+    centre = canvas / 2 + rng.uniform(-room, room)
+    return np.clip(scaled + centre, 0, canvas)
+
+
+def scatter(robots: int, rng: np.random.Generator, canvas: float = CANVAS) -> np.ndarray:
+    """A random formation: uniform over the canvas (the search's random start) or over a random box or cloud."""
+    how = rng.integers(3)
+    if how == 0:
+        return rng.uniform(0, canvas, (robots, 2))
+    if how == 1:
+        lo = rng.uniform(0, canvas * 0.5, 2)
+        hi = lo + rng.uniform(canvas * 0.2, canvas - lo)
+        return rng.uniform(lo, hi, (robots, 2))
+    centres = rng.uniform(0.25 * canvas, 0.75 * canvas, (rng.integers(1, 4), 2))
+    pts = centres[rng.integers(len(centres), size=robots)] + rng.normal(0, rng.uniform(5, 18), (robots, 2))
+    return np.clip(pts, 0, canvas)
+
+
+def _from_top(poly: np.ndarray, count: int) -> np.ndarray:
+    """`count` points evenly along an outline, starting where it crosses straight up from its centroid."""
+    dense = perimeter_points(poly, count)
+    up = np.argmin(np.abs(np.angle(dense[:, 0] + 1j * dense[:, 1]) - np.pi / 2))
+    return np.roll(dense, -up, axis=0)
+
+
+def morph(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
+    """An outline a fraction `t` of the way from outline `a` to outline `b`, matched by arc length from the top.
+
+    The search reaches a shape by morphing what it has (its warm start is
+    square, triangle, circle...) step by step; drawings along such paths teach
+    the model a score that rises all the way, not only at the destination.
+    """
+    return normalize_polygon((1 - t) * _from_top(a, 120) + t * _from_top(b, 120))
+
+
+# --------------------------------------------------------------------------- judged chunks
 
 
 @dataclass
@@ -62,7 +176,13 @@ class Judge:
         return out
 
     def soft_targets(self, ious: np.ndarray) -> np.ndarray:
-        """As `training_data.soft_targets`, over the library's classes plus scatter and blob."""
+        """(n, classes + 2) training targets: how much each drawing is each class, scatter and blob last.
+
+        P(some shape) is a logistic in how far the best IoU clears that class's bar
+        (half at `bar - BLOB_GAP / 2`); the rest is the blob. Among shapes the odds
+        follow the IoUs (`SHAPE_TEMPERATURE`), so near-twins share a drawing that is
+        both, and a morph from a triangle into a diamond hands its mass over gradually.
+        """
         best = ious.argmax(1)
         clear = ious.max(1) - (self.bar[best] - BLOB_GAP / 2)
         p_shape = 1.0 / (1.0 + np.exp(-clear / BLOB_TEMPERATURE))
@@ -122,16 +242,16 @@ class VocabularyData:
                 continue
             if r < self.negative_share:
                 k = self._pick(kind)
-                poly = _blob_polygon(rng) if rng.random() < 0.4 else _distorted(self.lib.classes[k].polygons[0], rng)
-                pts = _on_and_inside(poly, robots, rng.uniform(0.15, 0.9), rng)
+                poly = blob_polygon(rng) if rng.random() < 0.4 else distorted(self.lib.classes[k].polygons[0], rng)
+                pts = on_and_inside(poly, robots, rng.uniform(0.15, 0.9), rng)
                 pts = pts + rng.normal(0, rng.uniform(0.0, 0.08), pts.shape)
                 meant[i] = self.k + 1
             else:
                 k = self._pick(kind)
                 u = rng.random()
                 share = 1.0 if u < 0.35 else float(rng.uniform(0.5, 1.0) if u < 0.8 else rng.uniform(0.1, 0.5))
-                pts = _on_and_inside(self._outline(k), robots, share, rng)
-                pts = _rotate_stretch(pts, rng, 6.0, 0.07) + rng.normal(0, rng.uniform(0, 0.03), pts.shape)
+                pts = on_and_inside(self._outline(k), robots, share, rng)
+                pts = rotate_stretch(pts, rng, 6.0, 0.07) + rng.normal(0, rng.uniform(0, 0.03), pts.shape)
                 meant[i] = k
             forms.append(place_on_canvas(pts, rng))
         formations = np.stack(forms)

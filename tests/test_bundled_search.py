@@ -11,7 +11,7 @@ from clipswarm_gcs.formation.scorers.bundled import load_bundled
 from clipswarm_gcs.formation.search import search
 from clipswarm_gcs.formation.shapes import SHAPES
 from clipswarm_gcs.formation.start import random_formations
-from clipswarm_gcs.formation.training_data import contour_ious
+from clipswarm_gcs.formation.judge import contour_ious
 
 TRIANGLE = list(SHAPES).index("triangle")
 CONVEX_BAR = 0.88

@@ -13,7 +13,7 @@ from clipswarm_gcs.formation.polish import (BUDGET, KEEP_TOLERANCE, SHAPE_DRIFT,
 from clipswarm_gcs.formation.render import Drawer, region_outline
 from clipswarm_gcs.formation.scorers.iou import IouScorer
 from clipswarm_gcs.formation.shapes import SHAPES, interior_points, perimeter_points, place
-from clipswarm_gcs.formation.training_data import contour_ious
+from clipswarm_gcs.formation.judge import contour_ious
 from clipswarm_gcs.formation.types import CANVAS, Formation
 
 CENTRE = np.full(2, CANVAS / 2)

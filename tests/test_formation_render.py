@@ -7,7 +7,7 @@ from scipy.spatial import Delaunay
 from clipswarm_gcs.formation import render
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.shapes import SHAPES, place, sample_formation
-from clipswarm_gcs.formation.training_data import contour_ious
+from clipswarm_gcs.formation.judge import contour_ious
 
 NAMES = list(SHAPES)
 

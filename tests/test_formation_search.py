@@ -17,7 +17,7 @@ from clipswarm_gcs.formation.search import search, spread
 from clipswarm_gcs.formation.start import (WARM_SHARE, initial_population, random_formations, warm_kind,
                                            warm_start_formations)
 from clipswarm_gcs.formation.shapes import PREDEFINED, SHAPES
-from clipswarm_gcs.formation.training_data import contour_ious
+from clipswarm_gcs.formation.judge import contour_ious
 from clipswarm_gcs.formation.types import CANVAS
 
 QUARTER = SearchParams(method="paper", robots=20, iterations=30, population=400, best=10, sampled=62, interior=5, random=58,

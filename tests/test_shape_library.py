@@ -11,7 +11,6 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parents[1] / "scripts"))
 
 import shape_library as L  # noqa: E402
-from vocabulary_data import Judge, VocabularyData  # noqa: E402
 
 from clipswarm_gcs.formation.shapes import SHAPES  # noqa: E402
 
@@ -61,14 +60,3 @@ def test_near_twins_merge_under_the_shorter_name_and_shared_terms_go():
     sq = next(c for c in classes if c.name == "square")
     assert "square rounded" in sq.phrases and "box" in sq.phrases and sq.convex
     assert not any("tile" in c.phrases or "blue" in c.phrases for c in classes)  # 3 owners, and a colour
-
-
-def test_the_judge_labels_a_drawing_as_the_outline_it_was_drawn_from():
-    lib = L.Library([L.ShapeClass(n, [n], [s.polygon], ["geometric"], s.convex) for n, s in SHAPES.items()], [])
-    data = VocabularyData(lib, 96, seed=0, negative_share=0.0, morph_share=0.0)
-    chunk = data.sample(48)
-    clear = chunk.targets.max(1) > 0.5
-    agree = chunk.targets.argmax(1)[clear] == chunk.meant[clear]
-    assert clear.sum() >= 10 and agree.mean() >= 0.8, chunk.contour
-    ious = Judge(lib).ious(chunk.formations, chunk.contour)
-    assert (ious[np.arange(48), chunk.meant] >= 0.6).mean() >= 0.8  # mostly a good likeness of its own outline

@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.render import ContourKind, Drawer, region_outline
 from clipswarm_gcs.formation.shapes import SHAPES, polygon_mask
-from clipswarm_gcs.formation.training_data import JUDGE_EXTENT, JUDGE_RES, normalized_contour_mask
+from clipswarm_gcs.formation.judge import JUDGE_EXTENT, JUDGE_RES, normalized_contour_mask
 from clipswarm_gcs.formation.types import Formation
 
 OUTLINE_PIXELS = 1024
@@ -180,7 +180,7 @@ def _least_distance(points: np.ndarray) -> float:
 
 def true_shape_iou(positions: np.ndarray, shape: str, contour: ContourKind = "hull") -> float:
     """IoU of the formation's contour with the vocabulary shape, equal area and upright: the evaluation's judge
-    (`training_data.contour_ious`) on a grid `FINE_JUDGE` times finer.
+    (`judge.contour_ious`) on a grid `FINE_JUDGE` times finer.
 
     The judge's own grid (`JUDGE_RES`) reads one polygon differently by the
     robots it passes through: the same hull with 20 more robots placed on its
