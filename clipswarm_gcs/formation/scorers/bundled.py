@@ -167,27 +167,35 @@ class BundledScorer(ClipScorer):
         """True when the prompt names a shape the model was trained on."""
         return self.vocabulary.find(prompt)[0] is not None
 
-    def nearest(self, prompt: str, count: int, skip: int | None = None) -> list[int]:
-        """The `count` shapes whose names the text tower puts nearest the prompt (`skip` left out)."""
-        sims = self._classes[:len(self.vocabulary)] @ self.encode_texts([prompt])[0]
+    def _nearest(self, prompt: torch.Tensor, count: int, skip: int | None = None) -> list[int]:
+        """The `count` shapes whose captions lie nearest an embedded prompt (`skip` left out)."""
+        sims = self._classes[:len(self.vocabulary)] @ prompt
         if skip is not None:
             sims[skip] = -2.0
         return sims.topk(min(count, len(self.vocabulary) - (skip is not None))).indices.tolist()
 
-    def out_of_vocabulary_note(self, prompt: str) -> str | None:
-        """One line for a prompt naming no shape the model knows (None when it names one)."""
+    def _rivals(self, prompt: str, embedded: torch.Tensor) -> list[str]:
+        own = self.vocabulary.find(prompt)[0]
+        rivals = [*self._nearest(embedded, RIVALS, skip=own), len(self.vocabulary), len(self.vocabulary) + 1]
+        return [self.vocabulary.reworded(prompt, k) for k in rivals]
+
+    def _note(self, prompt: str, embedded: torch.Tensor) -> str | None:
         if self.knows(prompt):
             return None
-        near = ", ".join(self.vocabulary.names[k] for k in self.nearest(prompt, 5))
+        near = ", ".join(self.vocabulary.names[k] for k in self._nearest(embedded, 5))
         return (f"note: the bundled scorer knows {len(self.vocabulary):,} shapes and none is named in {prompt!r} "
                 f"(nearest it knows: {near}); the search goes on, but for open-vocabulary prompts use "
                 f"--clip ViT-B-32:openai or a local checkpoint")
 
+    def out_of_vocabulary_note(self, prompt: str) -> str | None:
+        """One line for a prompt naming no shape the model knows, with the five its text tower puts nearest
+        (None when it names one)."""
+        return self._note(prompt, self.encode_texts([prompt])[0])
+
     def rival_captions(self, prompt: str) -> list[str]:
-        """The prompt reworded for its nearest shapes and the negatives: what it must beat."""
-        own = self.vocabulary.find(prompt)[0]
-        rivals = [*self.nearest(prompt, RIVALS, skip=own), len(self.vocabulary), len(self.vocabulary) + 1]
-        return [self.vocabulary.reworded(prompt, k) for k in rivals]
+        """The prompt reworded for its `RIVALS` nearest shapes (its own left out) and the negatives: what it
+        must beat."""
+        return self._rivals(prompt, self.encode_texts([prompt])[0])
 
     def suggested_contour(self, prompt: str) -> ContourKind:
         """The drawing for the prompt's shape: the hull for a convex one, the alpha shape for the rest
@@ -196,10 +204,11 @@ class BundledScorer(ClipScorer):
         return "hull" if own is not None and self.vocabulary.convex[own] else "alpha"
 
     def set_prompt(self, text: str) -> None:
-        note = self.out_of_vocabulary_note(text)
+        embedded = self.encode_texts([text])[0]  # once: for the note, the rivals and the score
+        note = self._note(text, embedded)
         if note:
             log.warning(note)
-        self._texts = self.encode_texts([text, *self.rival_captions(text)])
+        self._texts = torch.cat([embedded[None], self.encode_texts(self._rivals(text, embedded))])
         self._text = self._texts[0]
         self._temperature = 1.0 / float(self.model.logit_scale.exp())
 
