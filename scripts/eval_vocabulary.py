@@ -2,6 +2,8 @@
 
     python scripts/eval_vocabulary.py                          # held-out drawings and 50 everyday prompts, m 50 and 70
     python scripts/eval_vocabulary.py --set held-out --robots 70 --limit 40 --json out.json --figure fig.png
+    python scripts/eval_vocabulary.py --shard 0/2 --json a.json & python scripts/eval_vocabulary.py --shard 1/2 --json b.json
+    python scripts/eval_vocabulary.py --merge a.json b.json --figure docs/vocabulary.png   # the table of both
 
 Two sets of cases, each a prompt and the silhouette it should give:
 - held-out: Font Awesome's drawings of names Material Design also has (`shape_library`): the
@@ -100,20 +102,42 @@ def main() -> None:
     ap.add_argument("--robots", type=int, nargs="+", default=[50, 70])
     ap.add_argument("--budget", type=int, help="evaluations per search (default: the method's own)")
     ap.add_argument("--limit", type=int, help="only the first N cases of each set")
+    ap.add_argument("--shard", default="0/1", help="K/N: only every Nth case from the Kth (parallel runs)")
     ap.add_argument("--seed", type=int, default=0, help="the search's seed and the distractors' draw")
+    ap.add_argument("--merge", type=Path, nargs="+", help="no search: the table (and figure) of these runs' JSON")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--figure", type=Path)
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
+    runs = ([r for path in args.merge for r in json.loads(path.read_text())["runs"]] if args.merge
+            else run_cases(args))
+    print("\n| set | robots | cases | recognised (top-1 of 21) | median IoU | median s / prompt |")
+    print("|---|---|---|---|---|---|")
+    for which in dict.fromkeys(r["set"] for r in runs):
+        for robots in sorted({r["robots"] for r in runs}):
+            rs = [r for r in runs if r["set"] == which and r["robots"] == robots]
+            if not rs:
+                continue
+            print(f"| {which} | {robots} | {len(rs)} | {np.mean([r['recognised'] for r in rs]):.1%} | "
+                  f"{np.median([r['iou'] for r in rs]):.3f} | {np.median([r['seconds'] for r in rs]):.1f} |")
+    if args.json:
+        args.json.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "runs": runs}))
+    if args.figure:
+        draw(runs, args.figure)
+
+
+def run_cases(args: argparse.Namespace) -> list[dict]:
+    """Every case of the sets asked for (this shard's), searched at every robot count; a line each."""
     lib = shape_library.load()
     todo = []
     for which in (["held-out", "everyday"] if args.set == "both" else [args.set]):
         todo += cases(which, lib, args.seed)[:args.limit]
+    k, n = map(int, args.shard.split("/"))
     quiet = Console(file=io.StringIO())
     runs = []
-    for case in todo:
+    for case in todo[k::n]:
         for robots in args.robots:
             t = time.perf_counter()
             [f] = find_formations([case["prompt"]], quiet, precision="fp32", device="cpu", seed=args.seed,
@@ -126,18 +150,7 @@ def main() -> None:
                          "positions": f.positions.tolist(), "silhouette": case["silhouette"].tolist()})
             print(f"{case['set']:8s} {case['prompt']!r:24s} m {robots}: IoU {iou:.3f} (rival {rival:.3f}) "
                   f"{'yes' if ok else 'NO '} {contour} {dt:.0f} s", flush=True)
-    print("\n| set | robots | cases | recognised (top-1 of 21) | median IoU | median s / prompt |")
-    print("|---|---|---|---|---|---|")
-    for which in dict.fromkeys(r["set"] for r in runs):
-        for robots in args.robots:
-            rs = [r for r in runs if r["set"] == which and r["robots"] == robots]
-            if rs:
-                print(f"| {which} | {robots} | {len(rs)} | {np.mean([r['recognised'] for r in rs]):.1%} | "
-                      f"{np.median([r['iou'] for r in rs]):.3f} | {np.median([r['seconds'] for r in rs]):.1f} |")
-    if args.json:
-        args.json.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "runs": runs}))
-    if args.figure:
-        draw(runs, args.figure)
+    return runs
 
 
 def draw(runs: list[dict], path: Path, count: int = 24) -> None:

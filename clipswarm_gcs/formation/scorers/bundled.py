@@ -47,6 +47,12 @@ RIVALS = 48
 LONGEST_PHRASE = 6
 
 
+def prompt_words(text: str) -> list[str]:
+    """Lower-case words with hyphenated ones split ("upside-down" -> "upside", "down"), as the shape
+    library writes its names and phrases, so that either spelling reaches the same tokens."""
+    return [part for w in words(text) for part in w.split("-") if part]
+
+
 class WordTokenizer:
     """Captions -> (n, context) LongTensor of word ids, the shape open_clip tokenizers return.
 
@@ -65,12 +71,12 @@ class WordTokenizer:
         return len(self.itos)
 
     def encode(self, text: str) -> list[int]:
-        ids = [self.stoi.get(w, self.stoi[UNK]) for w in words(text)][: self.context_length - 2]
+        ids = [self.stoi.get(w, self.stoi[UNK]) for w in prompt_words(text)][: self.context_length - 2]
         return [self.stoi[SOT], *ids, self.stoi[EOT]]
 
     def unknown(self, text: str) -> list[str]:
         """The words of `text` the model has never seen."""
-        return [w for w in words(text) if w not in self.stoi]
+        return [w for w in prompt_words(text) if w not in self.stoi]
 
     def __call__(self, texts: str | list[str], context_length: int | None = None) -> torch.Tensor:
         texts = [texts] if isinstance(texts, str) else list(texts)
@@ -95,14 +101,14 @@ class ShapeVocabulary:
         self._lookup: dict[tuple[str, ...], int] = {}
         for k, ph in enumerate(self.phrases):
             for p in ph:
-                self._lookup.setdefault(tuple(words(p)), k)  # the trainer gives each phrase one class
+                self._lookup.setdefault(tuple(prompt_words(p)), k)  # the trainer gives each phrase one class
 
     def __len__(self) -> int:
         return len(self.names)
 
     def find(self, prompt: str) -> tuple[int | None, int, int]:
         """(shape index, start, end): the shape the prompt names and at which of its words, or (None, 0, 0)."""
-        w = words(prompt)
+        w = prompt_words(prompt)
         for n in range(min(LONGEST_PHRASE, len(w)), 0, -1):
             for i in range(len(w) - n + 1):
                 k = self._lookup.get(tuple(w[i:i + n]))
@@ -118,7 +124,7 @@ class ShapeVocabulary:
     def reworded(self, prompt: str, k: int) -> str:
         """The prompt with its shape's words swapped for shape `k`'s name (the prompt's own wording kept)."""
         own, i, j = self.find(prompt)
-        w = words(prompt)
+        w = prompt_words(prompt)
         phrase = self.names[k] if k < len(self) else NEGATIVES[k - len(self)]
         return " ".join([*w[:i], phrase, *w[j:]]) if own is not None else f"a {phrase}"
 
@@ -159,9 +165,8 @@ class BundledScorer(ClipScorer):
     def __init__(self, *args: Any, vocabulary: ShapeVocabulary, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.vocabulary = vocabulary
-        names = [f"a {n}" for n in vocabulary.names] + [f"a {n}" for n in NEGATIVES]
-        self._classes = self.encode_texts(names)
-        """Every class's caption embedded once: the prompt's nearest rivals are looked up here."""
+        self._shapes = self.encode_texts([f"a {n}" for n in vocabulary.names])
+        """Every shape's caption embedded once: the prompt's nearest rivals are looked up here."""
 
     def knows(self, prompt: str) -> bool:
         """True when the prompt names a shape the model was trained on."""
@@ -169,7 +174,7 @@ class BundledScorer(ClipScorer):
 
     def _nearest(self, prompt: torch.Tensor, count: int, skip: int | None = None) -> list[int]:
         """The `count` shapes whose captions lie nearest an embedded prompt (`skip` left out)."""
-        sims = self._classes[:len(self.vocabulary)] @ prompt
+        sims = self._shapes @ prompt
         if skip is not None:
             sims[skip] = -2.0
         return sims.topk(min(count, len(self.vocabulary) - (skip is not None))).indices.tolist()
