@@ -34,14 +34,14 @@ def test_only_the_clip_scorers_are_differentiable(scorer):
 
 
 def test_the_pixel_gradient_predicts_what_a_step_along_it_does_to_the_score(scorer):
-    """Every pixel two gray levels along its gradient's sign: the score moves by what the gradient says (it is
-    piecewise linear, so within a fifth), and the other way round it falls."""
+    """Every pixel one gray level (the drawing's smallest step) along its gradient's sign: the score moves by
+    what the gradient says (within a fifth), and the other way round it falls."""
     drawings = Drawer(scorer.image_size, "hull").draw(_formations(4)).images.copy()
     grad = scorer.pixel_gradient(drawings)
     assert grad.shape == drawings.shape and grad.dtype == np.float32
     before = scorer.score(drawings)
-    up = np.clip(drawings + 2.0 * np.sign(grad), 0, 255).astype(np.uint8)
-    down = np.clip(drawings - 2.0 * np.sign(grad), 0, 255).astype(np.uint8)
+    up = np.clip(drawings + np.sign(grad), 0, 255).astype(np.uint8)
+    down = np.clip(drawings - np.sign(grad), 0, 255).astype(np.uint8)
     predicted = (grad * (up.astype(float) - drawings)).sum(axis=(1, 2))
     assert np.allclose(scorer.score(up) - before, predicted, rtol=0.2)
     assert (scorer.score(down) < before).all()
@@ -97,7 +97,10 @@ def test_a_race_follows_the_gradient_and_adapts_each_lineages_reach(scorer):
     assert slope.take() == GRADIENT_COST * race.LINEAGES
     gradient_children = population[race.BROOD:].reshape(race.LINEAGES, steps, 40, 2)
     largest = np.abs(gradient_children - method.best[:, None]).max(axis=(2, 3))
-    assert np.allclose(largest, race.REACH * np.array(race.GRADIENT_STEPS), atol=1e-9)
+    inside = ((gradient_children > 0) & (gradient_children < 100)).all(axis=(1, 2, 3))  # the canvas clips moves
+    assert inside.sum() >= race.LINEAGES - 2
+    assert np.allclose(largest[inside], race.REACH * np.array(race.GRADIENT_STEPS), atol=1e-9)
+    assert (largest <= race.REACH * np.array(race.GRADIENT_STEPS) + 1e-9).all()
     # lineage 0's largest gradient step wins; every other child loses to its parent
     scores = np.full(len(population), -1.0)
     scores[race.BROOD + steps - 1] = method.best_scores[0] + 1
