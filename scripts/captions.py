@@ -10,9 +10,10 @@ import re
 
 import numpy as np
 
+from clipswarm_gcs.formation.scorers.bundled import NEGATIVES as NEGATIVE_NAMES
 from clipswarm_gcs.formation.shapes import words
 
-SCATTER, BLOB = "random scatter", "irregular blob"
+SCATTER, BLOB = NEGATIVE_NAMES  # the scorer's own names for them: its rivals name them so
 NEGATIVES: dict[str, tuple[str, ...]] = {
     SCATTER: ("random dots", "scattered points", "a cloud of dots", "random points", "noise", "a random swarm"),
     BLOB: ("a blob", "an irregular shape", "a random shape", "a wobbly outline", "a lumpy shape", "a messy shape"),

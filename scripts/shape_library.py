@@ -21,7 +21,6 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import re
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -31,6 +30,7 @@ import numpy as np
 
 from clipswarm_gcs.colour import NAMED
 from clipswarm_gcs.formation.colour import SYNONYMS
+from clipswarm_gcs.formation.scorers.bundled import prompt_words
 from clipswarm_gcs.formation.shapes import SHAPES, normalize_polygon, polygon_mask, words
 from captions import FILLERS, TEMPLATES
 
@@ -370,7 +370,8 @@ def _one_owner(classes: list[ShapeClass]) -> list[ShapeClass]:
 
 
 def _clean(phrase: str) -> str:
-    return " ".join(re.findall(r"[a-z0-9]+(?:['-][a-z0-9]+)*", phrase.lower().replace("-", " ")))
+    """A phrase as the scorer reads prompts (`bundled.prompt_words`), so that a lookup meets it."""
+    return " ".join(prompt_words(phrase))
 
 
 # --------------------------------------------------------------------------- cache

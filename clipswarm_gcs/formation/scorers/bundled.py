@@ -74,10 +74,6 @@ class WordTokenizer:
         ids = [self.stoi.get(w, self.stoi[UNK]) for w in prompt_words(text)][: self.context_length - 2]
         return [self.stoi[SOT], *ids, self.stoi[EOT]]
 
-    def unknown(self, text: str) -> list[str]:
-        """The words of `text` the model has never seen."""
-        return [w for w in prompt_words(text) if w not in self.stoi]
-
     def __call__(self, texts: str | list[str], context_length: int | None = None) -> torch.Tensor:
         texts = [texts] if isinstance(texts, str) else list(texts)
         out = torch.zeros(len(texts), context_length or self.context_length, dtype=torch.long)
