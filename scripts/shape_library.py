@@ -376,6 +376,17 @@ def _clean(phrase: str) -> str:
 
 # --------------------------------------------------------------------------- cache
 
+def save_outlines(classes: list[ShapeClass], path: Path) -> None:
+    """Each class's first outline, in class order, as the bundled scorer reads them (`bundled.read_outlines`):
+    every vertex in one float32 array, each class starting at `starts` (some 36,000 vertices, 300 kB)."""
+    polys = [c.polygons[0].astype(np.float32) for c in classes]
+    starts = np.cumsum([0] + [len(p) for p in polys[:-1]]).astype(np.int32)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez_compressed(tmp, points=np.concatenate(polys), starts=starts)
+    tmp.chmod(0o644)
+    tmp.replace(path)
+
+
 def _key() -> str:
     parts = json.dumps([source_versions(), ONE_REGION, SOLID, THICK, ERODE, MERGE_IOU, MAX_TERM_CLASSES,
                         CONVEX_SOLIDITY, RES, Path(__file__).read_text()], sort_keys=True)

@@ -32,6 +32,7 @@ drawing kinds.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import math
 import time
@@ -43,7 +44,8 @@ import torch.nn.functional as F
 from safetensors.torch import load_file, save_file
 
 import shape_library
-from clipswarm_gcs.formation.scorers.bundled import CONFIG_PATH, WEIGHTS_PATH, WordTokenizer, build_model
+from clipswarm_gcs.formation.scorers.bundled import (CONFIG_PATH, OUTLINES_PATH, WEIGHTS_PATH, WordTokenizer,
+                                                     build_model)
 from captions import BLOB, NEGATIVES, SCATTER, Captions
 from vocabulary_data import VocabularyData
 
@@ -184,6 +186,9 @@ def main() -> None:
               "image_norm": {"size": IMAGE_SIZE, "mean": MEAN, "std": STD}, "classes": names,
               "shapes": [{"name": c.name, "phrases": c.phrases, "convex": c.convex} for c in lib.classes],
               "train": train}
+    outlines = [c.polygons[0] for c in lib.classes]
+    args.out.mkdir(parents=True, exist_ok=True)
+    shape_library.save_outlines(lib.classes, args.out / OUTLINES_PATH.name)  # the warm start's drawings
     model = build_model(config["model_cfg"])
     if args.resume:
         previous = json.loads((args.resume / CONFIG_PATH.name).read_text())
@@ -251,7 +256,7 @@ def main() -> None:
     mined_x = np.zeros((0, IMAGE_SIZE, IMAGE_SIZE), np.uint8)
     mined_t = np.zeros((0, len(names)), np.float32)
     for r in range(1, args.rounds + 1):
-        x, t = mine(model, config, held_data.judge, names, rng, args)
+        x, t = mine(model, config, outlines, held_data.judge, names, rng, args)
         mined_x, mined_t = np.concatenate([mined_x, x]), np.concatenate([mined_t, t])
         run(args.round_steps, args.lr * 0.3, f"round{r}", args.seed + 100 * (r + 1), (mined_x, mined_t))
     print(f"done in {(time.time() - t0) / 60:.1f} min; wrote {args.out}")
@@ -262,14 +267,14 @@ MINE_PROMPTS = ("a diamond", "a circle", "the contour of a drop", "the contour o
 """The paper's nine prompts: half of every round's mining searches; the other half names random classes."""
 
 
-def mine(model, config: dict, judge, names: list[str], rng: np.random.Generator, args) -> tuple[np.ndarray, np.ndarray]:
+def mine(model, config: dict, outlines: list[np.ndarray], judge, names: list[str], rng: np.random.Generator, args) -> tuple[np.ndarray, np.ndarray]:
     """Short race searches with the current model: their winners' drawings and the judge's soft targets."""
     from clipswarm_gcs.formation.params import SearchParams
     from clipswarm_gcs.formation.render import Drawer
     from clipswarm_gcs.formation.scorers.bundled import scorer_from
     from clipswarm_gcs.formation.search import search
 
-    scorer = scorer_from(model, config, precision="fp32")
+    scorer = scorer_from(copy.deepcopy(model), config, outlines, precision="fp32")  # it folds its copy
     images, targets = [], []
     half = args.mine_searches // 2
     prompts = [*map(str, rng.choice(MINE_PROMPTS, half)), *(f"a {names[k]}" for k in rng.integers(len(names) - 2, size=half))]
@@ -286,7 +291,6 @@ def mine(model, config: dict, judge, names: list[str], rng: np.random.Generator,
         own = scorer.vocabulary.find(prompt)[0]
         print(f"  mined {prompt!r:28s} {contour:5s} own share {t[:, own].max():.2f}, judged "
               f"{[names[j][:10] for j in t.argmax(1)][:4]}", flush=True)
-    model.train().requires_grad_(True)
     return np.concatenate(images), np.concatenate(targets)
 
 

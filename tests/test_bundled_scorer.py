@@ -10,13 +10,15 @@ import sys
 import numpy as np
 import pytest
 import torch
+from safetensors.torch import load_file
 
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers import PRECISIONS, Scorer, openclip
-from clipswarm_gcs.formation.scorers.bundled import (CONFIG_PATH, RIVALS, SCORER_ID, WEIGHTS_PATH, load_bundled,
-                                                     read_config, scorer_from)
+from clipswarm_gcs.formation.scorers.bundled import (CONFIG_PATH, RIVALS, SCORER_ID, WARM_SHAPES, WEIGHTS_PATH,
+                                                     build_model, load_bundled, read_config, read_outlines,
+                                                     scorer_from)
 from clipswarm_gcs.formation.scorers.openclip import ClipScorer
-from clipswarm_gcs.formation.shapes import SHAPES
+from clipswarm_gcs.formation.shapes import SHAPES, normalize_polygon
 
 
 @pytest.fixture(scope="module")
@@ -115,6 +117,29 @@ def test_the_drawing_follows_the_prompts_shape(scorer):
     assert [scorer.suggested_contour(p) for p in ("a star", "a cat", "the letter K", "a zyzzyva")] == ["alpha"] * 4
 
 
+def test_each_shape_ships_its_outline_and_the_nearest_seed_the_search(scorer):
+    v = scorer.vocabulary
+    assert len(v.outlines) == len(v) and all(o.ndim == 2 and len(o) >= 3 for o in v.outlines)
+    for outline in v.outlines[::50]:  # as `shapes.Shape` has them: CCW, area 1, centroid 0
+        np.testing.assert_allclose(normalize_polygon(outline), outline, atol=1e-4)
+    np.testing.assert_allclose(v.outlines[v.names.index("square")], SHAPES["square"].polygon, atol=1e-6)
+    cat = scorer.known_shapes("a kitty")
+    assert cat[0].name == "cat" and len(cat) == WARM_SHAPES and len({k.name for k in cat}) == WARM_SHAPES
+    assert cat[0].polygon is v.outlines[v.names.index("cat")]
+    assert "zyzzyva" not in {k.name for k in scorer.known_shapes("a zyzzyva")}  # nearest by the text tower
+
+
+def test_the_folded_tower_scores_as_the_model_as_trained(scorer):
+    plain = build_model(read_config()["model_cfg"])
+    plain.load_state_dict(load_file(str(WEIGHTS_PATH)))
+    images = Drawer(scorer.image_size).draw(np.random.default_rng(5).uniform(0, 100, (8, 30, 2))).images
+    with torch.inference_mode():
+        x = scorer.prepare(images).contiguous()
+        want = torch.nn.functional.normalize(plain.eval().encode_image(x), dim=-1)
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in scorer.model.visual.modules())
+    torch.testing.assert_close(scorer.encode_images(images), want, atol=1e-4, rtol=0)
+
+
 def test_unknown_prompt_still_scores_and_says_so_once(scorer, caplog):
     images = Drawer(scorer.image_size).draw(np.random.default_rng(2).uniform(0, 100, (2, 20, 2))).images
     with caplog.at_level(logging.WARNING):
@@ -128,7 +153,7 @@ def test_precision_follows_the_one_bf16_rule_and_an_explicit_bf16_is_honoured(sc
     """The bundled scorer and open_clip's resolve precision by `openclip.native_bf16` alone."""
     monkeypatch.setattr(openclip, "native_bf16", lambda device: native)
     with caplog.at_level(logging.WARNING):
-        made = {p: scorer_from(scorer.model, read_config(), p, "cpu").precision for p in PRECISIONS}
+        made = {p: scorer_from(scorer.model, read_config(), read_outlines(), p, "cpu").precision for p in PRECISIONS}
     assert made == {"auto": "bf16" if native else "fp32", "fp32": "fp32", "bf16": "bf16"}
     emulated = [r.getMessage() for r in caplog.records if "emulated" in r.getMessage()]
     assert len(emulated) == (0 if native else 1) and all("\n" not in m for m in emulated)

@@ -142,7 +142,7 @@ class Still:
     def budget(self, params):
         return 3 * params.population
 
-    def first_population(self, rng, params):
+    def first_population(self, rng, params, known=()):
         return random_formations(rng, params.population, params.robots)
 
     def next_population(self, rng, params, population, scores, on_contour, drawer, slope):

@@ -14,7 +14,7 @@ from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import Drawer, region_outline
 from clipswarm_gcs.formation.scorers.iou import IouScorer
 from clipswarm_gcs.formation.search import search, spread
-from clipswarm_gcs.formation.start import (WARM_SHARE, initial_population, random_formations, warm_kind,
+from clipswarm_gcs.formation.start import (KNOWN_SHARE, WARM_SHARE, initial_population, random_formations, warm_kind,
                                            warm_start_formations)
 from clipswarm_gcs.formation.shapes import PREDEFINED, SHAPES
 from clipswarm_gcs.formation.judge import contour_ious
@@ -95,6 +95,23 @@ def test_the_papers_warm_start_keeps_the_five_shapes_and_none_is_uniform_only():
     assert shape_iou(warm, "diamond").max() < 0.9 and shape_iou(warm, "star", "alpha").max() < 0.7
     np.testing.assert_array_equal(initial_population(np.random.default_rng(0), 1600, 70, "none"),
                                   random_formations(np.random.default_rng(0), 1600, 70))
+
+
+def test_the_scorers_known_shapes_fill_half_the_extended_warm_start_as_is_and_upright():
+    known = [SHAPES["heart"], SHAPES["star"], SHAPES["cross"]]
+    count = round(WARM_SHARE * 1600)
+    pop = initial_population(np.random.default_rng(0), 1600, 70, "extended", known)
+    for i, shape in enumerate(known):  # each as is first: its drawing is that shape
+        assert shape_iou(pop[i], shape.name, "alpha")[0] > 0.9, shape.name
+    half = round(KNOWN_SHARE * count)
+    heart = shape_iou(pop[:count], "heart", "alpha")
+    assert heart[:half:3].min() > 0.6  # modified, but still the heart: no turns, stretches or dents
+    for i, name in enumerate(PREDEFINED):  # then the predefined ones, as is first
+        assert shape_iou(pop[half + i], name)[0] > 0.95, name
+    # the paper's warm start and none ignore them
+    for warm in ("paper", "none"):
+        np.testing.assert_array_equal(initial_population(np.random.default_rng(0), 1600, 70, warm, known),
+                                      initial_population(np.random.default_rng(0), 1600, 70, warm))
 
 
 @pytest.mark.parametrize("contour", ["hull", "alpha"])

@@ -196,7 +196,9 @@ def search(prompt: str, scorer: Scorer, params: SearchParams = SearchParams(), s
         from clipswarm_gcs.formation.slope import Slope  # torch, which such a scorer has loaded already
 
         slope = Slope(scorer, params.contour, params.drawing)
-    population = spread(method.first_population(rng, params), params.spacing)
+    known_shapes = getattr(scorer, "known_shapes", None)
+    known = known_shapes(prompt) if known_shapes is not None and params.warm_start == "extended" else []
+    population = spread(method.first_population(rng, params, known), params.spacing)
     history: list[float] = []
     best_score, best_positions = -np.inf, population[0]
     evaluations, start = 0, perf_counter()
@@ -225,4 +227,6 @@ def search(prompt: str, scorer: Scorer, params: SearchParams = SearchParams(), s
         evaluate.close()
     return Formation(positions=best_positions, prompt=prompt, score=best_score, contour=params.contour,
                      scorer=scorer.id, seed=seed, params={**asdict(params), "budget": budget,
-                                                          "evaluations": evaluations}, history=history)
+                                                          "evaluations": evaluations,
+                                                          "warm_shapes": [k.name for k in known]},
+                     history=history)

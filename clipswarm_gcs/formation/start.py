@@ -5,17 +5,26 @@ triangle, circle, inverted triangle, hexagon) and some random modifications of
 them". `--warm-start` picks how: "paper" is that (each shape as is, then
 modifications that keep the shape: robots partly inside, jittered, scaled and
 moved); "extended" (the default) also turns and stretches some and dents
-others into star-like outlines, this project's extension; "none" starts from
-uniform formations only. Any search method starts from here.
+others into star-like outlines, and, where the scorer knows drawings of the
+shapes nearest the prompt (the bundled model's `known_shapes`), gives half the
+warm start to those: this project's extension. "none" starts from uniform
+formations only. Any search method starts from here.
+
+Why the known drawings: a cat, a key or an anchor lies hundreds of robot moves
+from any of the five predefined outlines, through formations that score no
+better, so no search budget a user waits for gets there by small moves. The
+model's own silhouettes of its nearest shapes put such outlines in the first
+population, and the search then climbs what the model judges from there.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
 
-from clipswarm_gcs.formation.shapes import PREDEFINED, SHAPES, place, sample_formation
+from clipswarm_gcs.formation.shapes import PREDEFINED, SHAPES, Shape, place, sample_formation
 from clipswarm_gcs.formation.types import CANVAS
 
 WarmStart = Literal["paper", "extended", "none"]
@@ -32,6 +41,8 @@ WARM_DENT = (0.3, 0.65)
 """Shallowest and deepest notch of a dented warm-start formation, as a share of the radius."""
 WARM_KINDS: dict[str, tuple[str, ...]] = {"paper": ("keep",), "extended": ("dent", "keep", "turn"), "none": ()}
 """Each warm start's modifications, one round of the five predefined shapes each, in turn."""
+KNOWN_SHARE = 0.5
+"""Share of the extended warm start that the scorer's known shapes fill, when it has some."""
 
 
 def random_formations(rng: np.random.Generator, count: int, robots: int) -> np.ndarray:
@@ -56,16 +67,17 @@ def dent(pts: np.ndarray, rng: np.random.Generator, lobes: tuple[int, int] = WAR
     return c + (pts - c) * (1 - d * (1 - np.abs(2 * u - 1)))[:, None]
 
 
-def warm_kind(i: int, warm_start: WarmStart = "extended") -> str:
-    """What `warm_start_formations` makes its i-th formation: "as is" or one of the warm start's `WARM_KINDS`."""
+def warm_kind(i: int, warm_start: WarmStart = "extended", shapes: int = len(PREDEFINED)) -> str:
+    """What `warm_start_formations` makes its i-th formation from `shapes` outlines taken in turn: "as is" or
+    one of the warm start's `WARM_KINDS`."""
     kinds = WARM_KINDS[warm_start]
-    if i < len(PREDEFINED) or not kinds:
+    if i < shapes or not kinds:
         return "as is"
-    return kinds[(i // len(PREDEFINED)) % len(kinds)]
+    return kinds[(i // shapes) % len(kinds)]
 
 
 def warm_start_formations(rng: np.random.Generator, robots: int, count: int,
-                          warm_start: WarmStart = "extended") -> np.ndarray:
+                          warm_start: WarmStart = "extended", shapes: Sequence[Shape] | None = None) -> np.ndarray:
     """Step 1's warm start: `count` formations, each predefined one as is first, then modifications in turn.
 
     As is: every robot evenly on the outline, centred, `WARM_SIZE` across. A
@@ -80,11 +92,18 @@ def warm_start_formations(rng: np.random.Generator, robots: int, count: int,
     and stretched upright is a diamond, and a kite lies a few single-robot
     moves from one, while a concave outline is many moves of many robots from
     any convex one.
+
+    `shapes` (the scorer's known shapes) replaces the five predefined ones:
+    each as is, then modifications that keep the shape (a cat turned on its
+    side or dented is no longer the cat the prompt asked for).
     """
+    names = PREDEFINED if shapes is None else [shape.name for shape in shapes]
+    outlines = [SHAPES[name] for name in PREDEFINED] if shapes is None else list(shapes)
+    style: WarmStart = warm_start if shapes is None else "paper"
     out = []
     for i in range(count):
-        shape = SHAPES[PREDEFINED[i % len(PREDEFINED)]]
-        kind = warm_kind(i, warm_start)
+        shape = outlines[i % len(names)]
+        kind = warm_kind(i, style, len(names))
         if kind == "as is":
             out.append(place(sample_formation(shape, robots, rng), WARM_SIZE, np.full(2, CANVAS / 2)))
             continue
@@ -102,11 +121,22 @@ def warm_start_formations(rng: np.random.Generator, robots: int, count: int,
     return np.clip(np.stack(out), 0.0, CANVAS)
 
 
-def initial_population(rng: np.random.Generator, population: int, robots: int,
-                       warm_start: WarmStart = "extended") -> np.ndarray:
-    """Step 1: `population` uniform formations, the first `WARM_SHARE` of them replaced by the warm start."""
+def initial_population(rng: np.random.Generator, population: int, robots: int, warm_start: WarmStart = "extended",
+                       known: Sequence[Shape] = ()) -> np.ndarray:
+    """Step 1: `population` uniform formations, the first `WARM_SHARE` of them replaced by the warm start.
+
+    `known`: the scorer's drawings of the shapes nearest the prompt; the
+    extended warm start gives them `KNOWN_SHARE` of its formations (the paper's
+    and none ignore them).
+    """
     pop = random_formations(rng, population, robots)
-    if warm_start != "none":
-        count = min(population, max(len(PREDEFINED), round(WARM_SHARE * population)))
+    if warm_start == "none":
+        return pop
+    count = min(population, max(len(PREDEFINED), round(WARM_SHARE * population)))
+    if warm_start == "extended" and known:
+        mine = min(count - len(PREDEFINED), max(len(known), round(KNOWN_SHARE * count)))
+        pop[:mine] = warm_start_formations(rng, robots, mine, warm_start, known)
+        pop[mine:count] = warm_start_formations(rng, robots, count - mine, warm_start)
+    else:
         pop[:count] = warm_start_formations(rng, robots, count, warm_start)
     return pop

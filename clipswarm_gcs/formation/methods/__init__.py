@@ -21,7 +21,10 @@ import numpy as np
 from clipswarm_gcs.errors import UserError
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
     from clipswarm_gcs.formation.params import SearchParams
+    from clipswarm_gcs.formation.shapes import Shape
     from clipswarm_gcs.formation.render import Drawer
     from clipswarm_gcs.formation.slope import Slope
 
@@ -40,8 +43,10 @@ class SearchMethod(Protocol):
     def budget(self, params: "SearchParams") -> int:
         """Evaluations a search spends when `params.budget` is None."""
 
-    def first_population(self, rng: np.random.Generator, params: "SearchParams") -> np.ndarray:
-        """Step 1: the (n, m, 2) formations scored first, all randomness from `rng`."""
+    def first_population(self, rng: np.random.Generator, params: "SearchParams",
+                         known: "Sequence[Shape]" = ()) -> np.ndarray:
+        """Step 1: the (n, m, 2) formations scored first, all randomness from `rng`; `known` are the scorer's
+        drawings of the shapes nearest the prompt, for the warm start (`start.initial_population`)."""
 
     def next_population(self, rng: np.random.Generator, params: "SearchParams", population: np.ndarray,
                         scores: np.ndarray, on_contour: np.ndarray, drawer: "Drawer",

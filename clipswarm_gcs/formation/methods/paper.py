@@ -16,12 +16,14 @@ first population (step 1) is the shared `start.initial_population`.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import Drawer, region_outline
+from clipswarm_gcs.formation.shapes import Shape
 from clipswarm_gcs.formation.start import initial_population, random_formations
 from clipswarm_gcs.formation.types import CANVAS
 
@@ -114,8 +116,9 @@ class Paper:
     def budget(self, params: SearchParams) -> int:
         return params.population * params.iterations
 
-    def first_population(self, rng: np.random.Generator, params: SearchParams) -> np.ndarray:
-        return initial_population(rng, params.population, params.robots, params.warm_start)
+    def first_population(self, rng: np.random.Generator, params: SearchParams,
+                         known: Sequence[Shape] = ()) -> np.ndarray:
+        return initial_population(rng, params.population, params.robots, params.warm_start, known)
 
     def next_population(self, rng: np.random.Generator, params: SearchParams, population: np.ndarray,
                         scores: np.ndarray, on_contour: np.ndarray, drawer: Drawer, slope: Slope | None) -> np.ndarray:

@@ -54,12 +54,14 @@ continues the same search: the halvings and restarts do not depend on it.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import Drawer
+from clipswarm_gcs.formation.shapes import Shape
 from clipswarm_gcs.formation.start import initial_population
 from clipswarm_gcs.formation.types import CANVAS
 
@@ -125,12 +127,15 @@ class Race:
         self.moves = np.empty((0, 0, 2))  # each child's move from its lineage's best; zero for merged ones
         self.merged = np.empty(0, bool)  # each child is a merge of moves, already counted
         self.step = np.empty(0)  # a gradient child's largest robot move; 0 for the others
+        self.known: tuple[Shape, ...] = ()  # the scorer's drawings the first population started from
 
     def budget(self, params: SearchParams) -> int:
         return BUDGET
 
-    def first_population(self, rng: np.random.Generator, params: SearchParams) -> np.ndarray:
-        return initial_population(rng, FIRST, params.robots, params.warm_start)
+    def first_population(self, rng: np.random.Generator, params: SearchParams,
+                         known: Sequence[Shape] = ()) -> np.ndarray:
+        self.known = tuple(known)  # the next race starts from the same drawings
+        return initial_population(rng, FIRST, params.robots, params.warm_start, self.known)
 
     def next_population(self, rng: np.random.Generator, params: SearchParams, population: np.ndarray,
                         scores: np.ndarray, on_contour: np.ndarray, drawer: Drawer, slope: Slope | None) -> np.ndarray:
@@ -148,7 +153,7 @@ class Race:
         if self.epoch < RACES and self.spent >= EPOCH:
             merged = []
             if self._end_race():
-                return self.first_population(rng, params)
+                return self.first_population(rng, params, self.known)
         self.iteration += 1
         children = self._brood(rng, merged)
         gradients = slope(self.best) if slope is not None and self.epoch != 1 else None

@@ -24,18 +24,20 @@ from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.scorers.openclip import ClipScorer, ImageNorm, resolve_device
 from clipswarm_gcs.formation.render import ContourKind
-from clipswarm_gcs.formation.shapes import words
+from clipswarm_gcs.formation.shapes import Shape, words
 
 log = logging.getLogger(__name__)
 
 MODEL_DIR = Path(str(files("clipswarm_gcs") / "models"))
 CONFIG_PATH = MODEL_DIR / "shape_clip.json"
 WEIGHTS_PATH = MODEL_DIR / "shape_clip.safetensors"
+OUTLINES_PATH = MODEL_DIR / "shape_outlines.npz"
 SCORER_ID = "bundled:shape-clip"
 
 PAD, SOT, UNK = "<pad>", "<start>", "<unk>"
@@ -44,6 +46,8 @@ NEGATIVES = ("random scatter", "irregular blob")
 """The classes that are no shape: rivals of every prompt."""
 RIVALS = 48
 """Nearest shapes a prompt must beat (besides the negatives)."""
+WARM_SHAPES = 3
+"""Nearest shapes whose drawings seed a search's first population (`known_shapes`)."""
 LONGEST_PHRASE = 6
 
 
@@ -90,10 +94,14 @@ class ShapeVocabulary:
     triangle" is the inverted triangle, not a triangle).
     """
 
-    def __init__(self, shapes: list[dict[str, Any]]) -> None:
+    def __init__(self, shapes: list[dict[str, Any]], outlines: list[np.ndarray]) -> None:
+        if len(outlines) != len(shapes):
+            raise ValueError(f"{len(outlines)} outlines for {len(shapes)} shapes")
         self.names = [s["name"] for s in shapes]
         self.phrases = [list(s["phrases"]) for s in shapes]
         self.convex = [bool(s["convex"]) for s in shapes]
+        self.outlines = outlines
+        """Each shape's silhouette as it was trained on: (k, 2), CCW, area 1, centroid 0, y up (`shapes.Shape`)."""
         self._lookup: dict[tuple[str, ...], int] = {}
         for k, ph in enumerate(self.phrases):
             for p in ph:
@@ -117,6 +125,10 @@ class ShapeVocabulary:
         k = self.find(prompt)[0]
         return None if k is None else self.names[k]
 
+    def shape(self, k: int) -> Shape:
+        """Shape `k` as the search's warm start takes it."""
+        return Shape(self.names[k], self.outlines[k], convex=self.convex[k])
+
     def reworded(self, prompt: str, k: int) -> str:
         """The prompt with its shape's words swapped for shape `k`'s name (the prompt's own wording kept)."""
         own, i, j = self.find(prompt)
@@ -139,6 +151,14 @@ def read_config(path: Path = CONFIG_PATH) -> dict[str, Any]:
     Read afresh on every call (a few hundred kB, once per model load), so that no
     caller can change what the next one gets."""
     return json.loads(path.read_text())
+
+
+def read_outlines(path: Path = OUTLINES_PATH) -> list[np.ndarray]:
+    """The shapes' silhouettes in config order, from the npz `shape_library.save_outlines` writes: all
+    vertices in one array, cut at `starts`."""
+    with np.load(path, allow_pickle=False) as z:
+        points, starts = z["points"].astype(np.float64), z["starts"]
+    return np.split(points, starts[1:])
 
 
 def tokenizer_from(config: dict[str, Any]) -> WordTokenizer:
@@ -198,6 +218,14 @@ class BundledScorer(ClipScorer):
         must beat."""
         return self._rivals(prompt, self.encode_texts([prompt])[0])
 
+    def known_shapes(self, prompt: str, count: int = WARM_SHAPES) -> list[Shape]:
+        """The `count` shapes the text tower puts nearest the prompt, the one it names first: their drawings
+        seed the search (`start.initial_population`), which then climbs what the model judges, from the
+        outlines the model knows instead of only the five predefined ones."""
+        own = self.vocabulary.find(prompt)[0]
+        near = self._nearest(self.encode_texts([prompt])[0], count, skip=own)
+        return [self.vocabulary.shape(k) for k in ([own, *near][:count] if own is not None else near)]
+
     def suggested_contour(self, prompt: str) -> ContourKind:
         """The drawing for the prompt's shape: the hull for a convex one, the alpha shape for the rest
         (a concave shape drawn as a hull is a blob)."""
@@ -219,14 +247,14 @@ class BundledScorer(ClipScorer):
         return cos[:, 0] - t * torch.logsumexp(cos[:, 1:] / t, dim=1)
 
 
-def scorer_from(model: torch.nn.Module, config: dict[str, Any], precision: str = "fp32",
+def scorer_from(model: torch.nn.Module, config: dict[str, Any], outlines: list[np.ndarray], precision: str = "fp32",
                 device: str | torch.device = "cpu") -> BundledScorer:
-    """Wrap a built shape-CLIP model (shipped or in training) as the search's scorer."""
+    """Wrap a built shape-CLIP model (shipped or in training) and its shapes' outlines as the search's scorer."""
     norm = config["image_norm"]
     return BundledScorer(model, tokenizer_from(config), ImageNorm(norm["size"], tuple(norm["mean"]),
                                                                   tuple(norm["std"])),
                          device=torch.device(device), precision=precision, id=SCORER_ID,
-                         vocabulary=ShapeVocabulary(config["shapes"]))
+                         vocabulary=ShapeVocabulary(config["shapes"], outlines))
 
 
 def load_bundled(precision: str = "auto", device: str | None = None) -> BundledScorer:
@@ -238,10 +266,11 @@ def load_bundled(precision: str = "auto", device: str | None = None) -> BundledS
     """
     from safetensors.torch import load_file
 
-    if not WEIGHTS_PATH.is_file() or not CONFIG_PATH.is_file():
-        raise UserError(f"the bundled model is missing ({WEIGHTS_PATH.name} or {CONFIG_PATH.name} not in "
+    if not all(p.is_file() for p in (WEIGHTS_PATH, CONFIG_PATH, OUTLINES_PATH)):
+        raise UserError(f"the bundled model is missing ({WEIGHTS_PATH.name}, {CONFIG_PATH.name} or "
+                        f"{OUTLINES_PATH.name} not in "
                         f"{MODEL_DIR}); reinstall clipswarm-gcs or pass --clip NAME:/path/to/weights")
     config = read_config(CONFIG_PATH)
     model = build_model(config["model_cfg"])
     model.load_state_dict(load_file(str(WEIGHTS_PATH)))
-    return scorer_from(model, config, precision, resolve_device(device))
+    return scorer_from(model, config, read_outlines(), precision, resolve_device(device))

@@ -8,6 +8,9 @@ Normalize with the model's mean and std; a test holds the two to 1e-5) and is
 encoded under `torch.inference_mode`, with bf16 autocast when asked or, for
 "auto", where the hardware has native bf16 (`native_bf16`: about 4x faster
 than fp32 for ViT-B-32 on CPUs with AMX; embeddings cosine >= 0.9999 to fp32).
+A scorer owns its model frozen: a ResNet tower's batch norms are folded into its
+convolutions (`fusion.for_inference`), so a model still in training is handed
+over as a copy.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ import torch
 import torch.nn.functional as F
 
 from clipswarm_gcs.errors import UserError
+from clipswarm_gcs.formation.scorers.fusion import for_inference
 
 _LIBRARY_LOGGERS = ("open_clip", "huggingface_hub", "timm")
 log = logging.getLogger(__name__)
@@ -133,6 +137,7 @@ class ClipScorer:
         self.image_size = norm.size
         self.norm = norm
         self.model = model.to(self.device).eval().requires_grad_(False)
+        self._channels_last = for_inference(self.model, self.device)
         self.tokenizer = tokenizer
         std = torch.tensor(norm.std, dtype=torch.float32, device=self.device).view(1, 3, 1, 1)
         mean = torch.tensor(norm.mean, dtype=torch.float32, device=self.device).view(1, 3, 1, 1)
@@ -191,7 +196,10 @@ class ClipScorer:
             mode = "bilinear" if self.norm.interpolation == "bilinear" else "bicubic"
             x = F.interpolate(x, size=(self.image_size,) * 2, mode=mode, antialias=True, align_corners=False)
             x = x.clamp_(0, 255).round_()
-        return torch.addcmul(self._shift, x, self._scale)
+        return self._layout(torch.addcmul(self._shift, x, self._scale))
+
+    def _layout(self, x: torch.Tensor) -> torch.Tensor:
+        return x.contiguous(memory_format=torch.channels_last) if self._channels_last else x
 
     def encode_prepared(self, x: torch.Tensor) -> torch.Tensor:
         """Prepared images -> (n, d) unit image embeddings (float32)."""
@@ -232,7 +240,7 @@ class ClipScorer:
         gray = torch.from_numpy(np.ascontiguousarray(images)).to(self.device).to(torch.float32)
         gray = gray.unsqueeze(1).requires_grad_(True)
         with torch.enable_grad(), self._autocast():
-            feats = self.model.encode_image(torch.addcmul(self._shift, gray, self._scale))
+            feats = self.model.encode_image(self._layout(torch.addcmul(self._shift, gray, self._scale)))
             scores = self.similarity(F.normalize(feats.float(), dim=-1))
             (grad,) = torch.autograd.grad(scores.sum(), gray)
         return grad[:, 0].float().cpu().numpy()
