@@ -68,7 +68,7 @@ def test_a_dot_moves_with_its_robot_by_fractions_of_a_pixel():
     coverage table's 1/8 pixel, where a dot stamped at the rounded pixel would jump from 0 to 1 pixel at once."""
     drawer = Drawer(96, "hull", drawing="lights")
     steps = np.linspace(0.0, 1.0, 11)
-    robots = np.array([[40.0, 40.0], [60.0, 40.0], [50.0, 60.0]]) + (steps / drawer._scale)[:, None, None] * [1, 0]
+    robots = np.array([[40.0, 40.0], [60.0, 40.0], [50.0, 60.0]]) + (steps / drawer.geometry.scale)[:, None, None] * [1, 0]
     stamp = render.DotStamp(1)
     centres = []
     for formation in robots:
@@ -83,6 +83,22 @@ def test_a_dot_moves_with_its_robot_by_fractions_of_a_pixel():
     moved = np.array(centres) - centres[0]
     np.testing.assert_allclose(moved, steps, atol=0.15)
     assert (np.diff(moved) >= 0.0).all() and (np.diff(moved) > 0.0).sum() >= 8
+
+
+@pytest.mark.parametrize("size,margin", [(96, 0.04), (224, 0.1)])
+def test_the_drawers_geometry_maps_canvas_points_as_to_pixels_does(size, margin):
+    """The public geometry (what the soft twin of a drawing reads) is the drawer's own mapping: the canvas's
+    corners land `margin` in from the image's edges, y up becomes rows down, and every point goes where
+    `to_pixels` puts it."""
+    drawer = Drawer(size, margin=margin)
+    g = drawer.geometry
+    points = np.random.default_rng(0).uniform(0.0, 100.0, (50, 2))
+    np.testing.assert_allclose(np.stack(g.pixels(points[:, 0], points[:, 1]), -1), drawer.to_pixels(points))
+    inset = margin * size
+    np.testing.assert_allclose(g.pixels(0.0, 0.0), (inset, size - 1 - inset))
+    np.testing.assert_allclose(g.pixels(100.0, 100.0), (size - 1 - inset, inset))
+    np.testing.assert_allclose(drawer.to_canvas(drawer.to_pixels(points)), points)
+    assert (g.size, g.line) == (drawer.size, drawer.line)
 
 
 def test_a_hull_through_robots_on_its_edges_is_convex():

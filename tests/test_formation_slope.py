@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
+from clipswarm_gcs.formation import render
 from clipswarm_gcs.formation.methods import race
 from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import Drawer
@@ -12,7 +14,7 @@ from clipswarm_gcs.formation.scorers import Differentiable
 from clipswarm_gcs.formation.scorers.bundled import load_bundled
 from clipswarm_gcs.formation.scorers.iou import IouScorer
 from clipswarm_gcs.formation.search import search
-from clipswarm_gcs.formation.slope import GRADIENT_COST, Slope
+from clipswarm_gcs.formation.slope import GRADIENT_COST, Slope, SoftDrawing
 from clipswarm_gcs.formation.start import initial_population
 
 
@@ -27,6 +29,26 @@ def _formations(n: int, seed: int = 0) -> np.ndarray:
     """Warm-start shapes, jittered: formations near an outline, as a search's lineages are."""
     rng = np.random.default_rng(seed)
     return np.clip(initial_population(rng, n, 40, "extended")[:n] + rng.normal(0, 1.5, (n, 40, 2)), 0, 100)
+
+
+@pytest.mark.parametrize("size", [64, 224])
+def test_the_twins_dots_lie_where_the_drawer_draws_them(size):
+    """The twin reads the drawer's public geometry: each robot's soft dot (no outline given) is centred on
+    its `to_pixels` position and holds about as much ink as the dot the drawer stamps there."""
+    drawer = Drawer(size, "hull")
+    robots = np.array([[20.0, 30.0], [75.5, 40.25], [50.0, 81.0]])
+    twin = 255.0 - SoftDrawing(drawer).ink(torch.from_numpy(robots).float(), np.zeros((0, 2), np.intp),
+                                           torch.arange(size * size)).detach().numpy().reshape(size, size)
+    stamped = np.full((1, size, size), 255, np.uint8)
+    render.DotStamp(max(1, round(size / 90))).stamp(stamped, drawer.to_pixels(robots)[None])
+    drawn = 255.0 - stamped[0]
+    rows, cols = np.mgrid[:size, :size]
+    for col, row in drawer.to_pixels(robots):
+        near = (np.abs(cols - col) < 5) & (np.abs(rows - row) < 5)
+        ink = np.where(near, twin, 0.0)
+        centre = ((cols * ink).sum() / ink.sum(), (rows * ink).sum() / ink.sum())
+        np.testing.assert_allclose(centre, (col, row), atol=0.2)
+        assert abs(ink.sum() / (drawn * near).sum() - 1) < 0.25
 
 
 def test_only_the_clip_scorers_are_differentiable(scorer):

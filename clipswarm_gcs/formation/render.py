@@ -20,7 +20,7 @@ margin; image rows run downwards, so y is flipped here and only here.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -271,6 +271,27 @@ def contour_mask(points: np.ndarray, kind: ContourKind, res: int = 128, extent: 
     return region_outline(px, res, kind)[0].astype(bool)
 
 
+@dataclass(frozen=True)
+class DrawerGeometry:
+    """Where a drawer puts its ink: the canvas-to-pixel mapping and the sizes of dots, lines and glow.
+
+    Public so that a twin of the drawing (`slope.SoftDrawing`, in torch) draws at the same places and
+    sizes without reading the drawer's internals. `pixels` is plain arithmetic, so it maps numpy
+    arrays and torch tensors alike.
+    """
+
+    size: int  # image side, pixels
+    margin: float  # pixels between the image's edge and the canvas square
+    scale: float  # pixels per canvas unit
+    dot_radius: float  # radius of the disk whose coverage a dot's ink is (`DotStamp.disk`), pixels
+    line: int  # outline width, pixels
+    glow_sigma: float  # Gaussian sigma of a light's glow, pixels
+
+    def pixels(self, x: Any, y: Any) -> tuple[Any, Any]:
+        """Canvas x (right), y (up) -> pixel column, row (rows run downwards)."""
+        return self.margin + x * self.scale, self.size - 1 - (self.margin + y * self.scale)
+
+
 class Drawer:
     """Renders batches of formations at one image size into a reused buffer."""
 
@@ -283,24 +304,27 @@ class Drawer:
         self.size, self.contour, self.canvas, self.drawing = size, contour, canvas, drawing
         self.line = max(1, round(size / 112))
         radius = max(1, round(size / 90))
-        self._glow_sigma = GLOW_SIGMA * radius
-        self._margin = margin * size
-        self._scale = (size - 1 - 2 * self._margin) / canvas
         self._dot = DotStamp(radius)
+        self._geometry = DrawerGeometry(size=size, margin=margin * size, scale=(size - 1 - 2 * margin * size) / canvas,
+                                        dot_radius=self._dot.disk, line=self.line, glow_sigma=GLOW_SIGMA * radius)
         self._buffer = np.empty((0, size, size), np.uint8)
         self._erode_kernel = np.ones((2 * self.line + 3,) * 2, np.uint8)
 
+    @property
+    def geometry(self) -> DrawerGeometry:
+        """Where this drawer puts its ink, for a twin that must draw alike."""
+        return self._geometry
+
     def to_pixels(self, positions: np.ndarray) -> np.ndarray:
         """Canvas units (x right, y up) -> pixel (col, row) floats."""
-        px = self._margin + positions * self._scale
-        px[..., 1] = self.size - 1 - px[..., 1]
-        return px
+        return np.stack(self._geometry.pixels(positions[..., 0], positions[..., 1]), axis=-1)
 
     def to_canvas(self, px: np.ndarray) -> np.ndarray:
         """Pixel (col, row) floats -> canvas units; the inverse of `to_pixels`."""
+        g = self._geometry
         pos = np.array(px, dtype=float)
         pos[..., 1] = self.size - 1 - pos[..., 1]
-        return (pos - self._margin) / self._scale
+        return (pos - g.margin) / g.scale
 
     def draw(self, formations: np.ndarray) -> Drawings:
         """Draw (n, m, 2) formations; the returned images stay valid until the next call."""
@@ -360,7 +384,7 @@ class Drawer:
     def _glow(self, images: np.ndarray) -> None:
         """Give every dot a soft halo, in place: the dots blurred, darkened by `GLOW_GAIN`, where darker."""
         for image in images:
-            halo = cv2.GaussianBlur(image, (0, 0), self._glow_sigma)
+            halo = cv2.GaussianBlur(image, (0, 0), self._geometry.glow_sigma)
             halo = cv2.addWeighted(halo, GLOW_GAIN, halo, 0.0, 255.0 * (1 - GLOW_GAIN))  # 255 - gain * (255 - halo)
             np.minimum(image, halo, out=image)
 

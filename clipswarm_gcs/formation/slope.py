@@ -40,7 +40,7 @@ class SoftDrawing:
         rows, cols = np.mgrid[0:size, 0:size]
         self._pixels = torch.from_numpy(np.stack([cols.ravel(), rows.ravel()], 1).astype(np.float32))
         self._grow = np.ones((3, 3), np.uint8)
-        self._blur = _gaussian_kernel(drawer._glow_sigma) if drawer.drawing == "lights" else None
+        self._blur = _gaussian_kernel(drawer.geometry.glow_sigma) if drawer.drawing == "lights" else None
 
     def pull_back(self, formations: np.ndarray, images: np.ndarray, pixel_gradient: np.ndarray) -> np.ndarray:
         """(k, m, 2) formations, their (k, s, s) uint8 drawings and each drawing's score gradient by pixel ->
@@ -61,21 +61,20 @@ class SoftDrawing:
 
     def ink(self, positions: torch.Tensor, edges: np.ndarray, near: torch.Tensor) -> torch.Tensor:
         """Gray levels (255 white) at the flat pixel indices `near` of one formation's soft drawing."""
-        d = self.drawer
-        px = d._margin + positions * d._scale
-        px = torch.stack([px[:, 0], d.size - 1 - px[:, 1]], 1)  # (col, row), as `Drawer.to_pixels`
+        g = self.drawer.geometry
+        px = torch.stack(g.pixels(positions[:, 0], positions[:, 1]), 1)  # (col, row), as `Drawer.to_pixels`
         at = self._pixels[near]
-        cover = (d._dot.disk + 0.5 - torch.cdist(at, px)).clamp(0, 1)  # (p, m) each dot's share of each pixel
+        cover = (g.dot_radius + 0.5 - torch.cdist(at, px)).clamp(0, 1)  # (p, m) each dot's share of each pixel
         if len(edges):
             a, b = px[edges[:, 0]], px[edges[:, 1]]
             ab, ap = b - a, at[:, None] - a[None]
             t = ((ap * ab).sum(-1) / (ab * ab).sum(-1).clamp_min(1e-6)).clamp(0, 1)
             gap = (ap - t[..., None] * ab).norm(dim=-1)
-            cover = torch.cat([cover, (d.line / 2 + 0.5 - gap).clamp(0, 1)], 1)
+            cover = torch.cat([cover, (g.line / 2 + 0.5 - gap).clamp(0, 1)], 1)
         ink = 255 * (1 - cover.max(1).values)
         if self._blur is None:
             return ink
-        image = ink.reshape(1, 1, d.size, d.size)
+        image = ink.reshape(1, 1, g.size, g.size)
         halo = F.conv2d(F.pad(image, [self._blur.shape[1] // 2] * 4, mode="replicate"), self._blur[None, None])
         halo = F.conv2d(halo, self._blur.T[None, None])
         return torch.minimum(image, 255 - GLOW_GAIN * (255 - halo)).reshape(-1)
