@@ -401,7 +401,7 @@ def replay(
     """Show what was planned against what was flown (tracking errors, plots, animation), or fly it again."""
     from rich.console import Console
 
-    from clipswarm_gcs.mission.replay import replay_report
+    from clipswarm_gcs.mission.report import replay_report
 
     console = Console(stderr=True)
     address = _view_address(view_host, view_port)

@@ -24,7 +24,7 @@ import numpy as np
 
 from clipswarm_gcs.fleet.stream import PlanPath
 from clipswarm_gcs.mission.record import MissionRecord, read_maybe_gzipped
-from clipswarm_gcs.mission.replay import errors_along
+from clipswarm_gcs.mission.analysis import errors_along
 from clipswarm_gcs.planning.types import Plan
 from clipswarm_gcs.sim.dynamics import GRAVITY, NAN, Airframe, ControlParams, DelayLine, Multicopter, Target
 

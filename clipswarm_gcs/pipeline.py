@@ -18,7 +18,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from rich.console import Console
 from rich.table import Table
 
@@ -32,8 +31,9 @@ from clipswarm_gcs.fleet.px4_sitl import Px4Fleet, px4_fleet
 from clipswarm_gcs.fleet.sitl import fake_fleet
 from clipswarm_gcs.fleet.stream import PlanPath
 from clipswarm_gcs.formation.types import Formation
+from clipswarm_gcs.mission.analysis import TrackingError, touchdowns, tracking_errors
 from clipswarm_gcs.mission.record import RECORD_NAME, MissionRecord, MissionWriter, new_mission_dir
-from clipswarm_gcs.mission.replay import TrackingError, errors_table, touchdowns, tracking_errors
+from clipswarm_gcs.mission.report import errors_table
 from clipswarm_gcs.planning.export import write_outputs
 from clipswarm_gcs.planning.types import Plan
 from clipswarm_gcs.sim.fleet import FakeFleet
@@ -43,7 +43,6 @@ ViewAt = tuple[str, int]
 """Where a live web view of the flight listens: host, port (0: any free port)."""
 PX4_DIR = "px4"
 """Sub-folder of a mission folder where PX4 SITL instances started for it work and log."""
-RESAMPLING_SLACK = 1.05
 
 
 @dataclass
@@ -289,7 +288,7 @@ def fly_show(prompts: Sequence[str], fleet_path: Path | None, *, formation_paths
 def refly_record(record_path: Path, fleet_path: Path, *, missions: Path, options: FlightOptions, live: bool,
                  console: Console, view: ViewAt | None = None) -> MissionResult:
     """`clipswarm-gcs replay --fly`: fly a completed mission's setpoints again on a fleet."""
-    from clipswarm_gcs.mission.replay import recorded_plan
+    from clipswarm_gcs.mission.refly import recorded_plan, rehomed
 
     rec = MissionRecord.load(record_path)
     recorded = recorded_plan(rec)
@@ -299,22 +298,7 @@ def refly_record(record_path: Path, fleet_path: Path, *, missions: Path, options
         raise UserError(f"the record flew sysids {missing}, which {fleet_path} does not list")
 
     def make_plan(start: StartState) -> Plan:
-        origin_of = dict(zip(start.sysids, start.origins))
-        for v in recorded.vehicles:
-            offset = float(np.linalg.norm(origin_of[v["sysid"]][:2] - np.asarray(v["home"])[:2]))
-            if offset > options.home_tolerance_m:
-                raise UserError(f"{v['name']} stands {offset:.1f} m from where it flew from in the record; "
-                                f"re-flying needs it within {options.home_tolerance_m:g} m, nothing was armed")
-            v["home"] = [float(x) for x in origin_of[v["sysid"]]]
-        from clipswarm_gcs.fleet_file import Limits
-        from clipswarm_gcs.planning.safety import check
-
-        # Resampled 20 Hz setpoints: speeds and accelerations get 5 % slack, distances none.
-        slack = {k: v * RESAMPLING_SLACK for k, v in recorded.limits.items()
-                 if k.startswith("max_speed") or k == "max_acceleration"}
-        recorded.safety = check(recorded.positions, recorded.velocities, recorded.sample_hz,
-                                Limits.model_validate({**recorded.limits, **slack}))
-        return recorded
+        return rehomed(recorded, dict(zip(start.sysids, start.origins)), options.home_tolerance_m)
 
     mission_dir = new_mission_dir(missions, f"refly-{rec.path.parent.name}")
     meta = {"command": "replay --fly", "replay_of": str(rec.path), "policy": options.policy.value,

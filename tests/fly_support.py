@@ -15,8 +15,8 @@ from typing import Any
 import yaml
 
 from clipswarm_gcs.colour import SHOW_WHITE, Colour
+from clipswarm_gcs.mission.analysis import closest_flown
 from clipswarm_gcs.mission.record import MissionRecord
-from clipswarm_gcs.mission.replay import closest_flown
 from clipswarm_gcs.sim import free_udp_ports
 
 ORIGIN = {"lat": 47.397742, "lon": 8.545594, "alt": 488.0}

@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 from fly_support import completed_flight, ever, last_value, min_separation_flown, only_record, run_cli, write_fleet
 
+from clipswarm_gcs.mission.analysis import closest_flown, touchdowns, tracking_errors
 from clipswarm_gcs.mission.record import RECORD_NAME, MissionRecord
-from clipswarm_gcs.mission.replay import closest_flown, touchdowns, tracking_errors
 from clipswarm_gcs.planning.types import Plan
 
 SEARCH = ["--budget", "120"]

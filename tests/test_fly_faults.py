@@ -16,7 +16,7 @@ from fly_support import FAST_PX4, ORIGIN, diamond_file, ever, last_value, min_se
     run_cli, run_cli_and_signal, write_fleet
 
 from clipswarm_gcs.formation.types import Formation
-from clipswarm_gcs.mission.replay import closest_flown, tracking_errors
+from clipswarm_gcs.mission.analysis import closest_flown, tracking_errors
 from clipswarm_gcs.sim import FakeFleet, VehicleSpec
 from clipswarm_gcs.sim.geo import GeoPoint
 

@@ -14,7 +14,7 @@ import pytest
 from fly_support import completed_flight, formation_file, only_record, run_cli, write_fleet
 
 from clipswarm_gcs.colour import NEUTRAL, Colour
-from clipswarm_gcs.mission.replay import light_then, lights_shown, tracking_errors
+from clipswarm_gcs.mission.analysis import light_then, lights_shown, tracking_errors
 from clipswarm_gcs.planning.export import read_skybrush_zip
 from clipswarm_gcs.planning.types import Plan
 

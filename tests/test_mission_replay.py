@@ -14,8 +14,9 @@ from clipswarm_gcs.fleet.stream import PlanPath
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.mission.record import RECORD_NAME, MissionRecord, MissionWriter
 from clipswarm_gcs.frames import enu_to_ned
-from clipswarm_gcs.mission.replay import (animate_record, closest_flown, lights_flown, plan_times, plot_record,
-                                          recorded_plan, tracking_errors)
+from clipswarm_gcs.mission.analysis import closest_flown, lights_flown, plan_times, tracking_errors
+from clipswarm_gcs.mission.refly import recorded_plan, rehomed
+from clipswarm_gcs.mission.report import animate_record, plot_record
 from clipswarm_gcs.planning.planner import plan_show
 
 OFFSET = 0.25  # metres vehicle 1 flies north of its setpoint
@@ -122,6 +123,23 @@ def test_recorded_plan_is_the_flown_part_of_the_plan(record, plan):
     np.testing.assert_allclose(again.sample(t)[0], plan.sample(t + p.start)[0][:, rows], atol=0.01)
     assert [ph.name for ph in again.phases] == [ph.name for ph in plan.phases if ph.name not in ("takeoff", "land")]
     assert PlanPath(again).start == 0.0
+
+
+def test_a_record_flies_again_from_where_the_vehicles_stand_as_a_new_plan(record):
+    """The re-fly plan is moved to the vehicles' real origins and checked again, as a new plan: the
+    recorded one keeps its homes and has no safety report; a vehicle too far from its home is refused."""
+    recorded = recorded_plan(record)
+    homes = [list(v["home"]) for v in recorded.vehicles]
+    origins = {v["sysid"]: np.asarray(v["home"], float) + [0.5, -0.5, 0.25] for v in recorded.vehicles}
+    again = rehomed(recorded, origins, tolerance_m=2.0)
+    assert [v["home"] for v in recorded.vehicles] == homes and recorded.safety is None
+    assert [v["home"] for v in again.vehicles] == [origins[s].tolist() for s in again.sysids]
+    assert again.safety is not None and again.safety.ok
+    np.testing.assert_array_equal(again.positions, recorded.positions)
+    far = {**origins, recorded.sysids[0]: np.asarray(homes[0], float) + [3.0, 0.0, 0.0]}
+    with pytest.raises(UserError, match=r"stands 3\.0 m from where it flew from in the record; re-flying needs it "
+                                        r"within 2 m"):
+        rehomed(recorded, far, tolerance_m=2.0)
 
 
 def test_only_a_completed_record_flies_again(plan, tmp_path):

@@ -16,8 +16,8 @@ import pytest
 
 from clipswarm_gcs.colour import NEUTRAL
 from clipswarm_gcs.errors import UserError
+from clipswarm_gcs.mission.analysis import flown_positions
 from clipswarm_gcs.mission.record import MissionRecord
-from clipswarm_gcs.mission.replay import flown_positions
 from clipswarm_gcs.planning.types import Plan
 from clipswarm_gcs.view.scene import record_frames
 from clipswarm_gcs.view.server import RecordSource, ViewServer

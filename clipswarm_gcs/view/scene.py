@@ -22,8 +22,8 @@ from clipswarm_gcs.fleet.stream import PlanPath
 from clipswarm_gcs.fleet.vehicle import VehicleState
 from clipswarm_gcs.fleet_file import FleetConfig
 from clipswarm_gcs.frames import ned_to_enu
+from clipswarm_gcs.mission.analysis import TRACK_GAP_S, flown_positions, lights_flown, plan_times
 from clipswarm_gcs.mission.record import MissionRecord
-from clipswarm_gcs.mission.replay import TRACK_GAP_S, flown_positions, lights_flown, plan_times
 from clipswarm_gcs.planning.types import Plan
 
 VIEW_HZ = 10.0
