@@ -10,14 +10,15 @@ hint where click gives them, and exit code 2 too.
 from __future__ import annotations
 
 import contextlib
-import math
 import sys
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 import typer
 
+from clipswarm_gcs.cli_options import with_flight, with_search
 from clipswarm_gcs.errors import UserError
+from clipswarm_gcs.fleet.options import FlightOptions
 from clipswarm_gcs.sitl_layout import DEFAULT_GRID_SPACING
 from clipswarm_gcs.view import DEFAULT_HOST, DEFAULT_PORT
 
@@ -28,29 +29,6 @@ cli = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-
-# The search's own options, shared by every command that searches (formation, plan, fly).
-_PRECISION = typer.Option("auto", help="Scorer precision: fp32, bf16 (autocast: ~4x faster where the CPU has "
-                                       "AMX or AVX512-BF16, slower where it must emulate it) or auto (bf16 "
-                                       "where native).")
-_DEVICE = typer.Option(None, help="cpu or cuda (default: cuda when present).")
-_METHOD = typer.Option("race", help="Search method: race (local searches from the best first formations race, "
-                                     "the worse half dropped every few iterations, each climbing its score's "
-                                     "gradient where the scorer has one; 8,000 evaluations) or paper (CLIPSwarm's "
-                                     "Algorithm 1 as published; 80,000 evaluations).")
-_BUDGET = typer.Option(None, help="Evaluations the search may spend (race: 8000; paper: population x iterations, "
-                                  "80000). A larger budget continues the same search.")
-_WARM_START = typer.Option("extended", help="First population: paper (the five predefined shapes and plain "
-                                            "random modifications), extended (also turned, stretched and "
-                                            "dented ones) or none (uniform formations only).")
-_LAYOUT = typer.Option("outline", help="outline: after the search, re-place the robots along the contour found "
-                                       "(corners kept, the rest evenly; kept only if the scorer agrees); found: "
-                                       "the search's formation as it is.")
-_CONTOUR = typer.Option(None, help="Contour drawn through the robots: hull (the paper) or alpha (follows concave "
-                                    "outlines). Default: per prompt, the hull for a convex shape, alpha otherwise.")
-_DRAWING = typer.Option("contour", help="What the scorer is shown: contour (the paper: contour line and dots) or "
-                                        "lights (the dots alone with a glow, as the audience sees the show).")
-
 
 _VIEW_HOST = typer.Option(DEFAULT_HOST, help="With --view: address the page listens on (loopback: this machine "
                                               "only; 0.0.0.0 lets other machines watch).")
@@ -68,33 +46,12 @@ def _view_address(host: str, port: int) -> tuple[str, int]:
 
 
 @cli.command("formation")
+@with_search
 def formation(
     prompt: str = typer.Argument(..., help="What the swarm should draw, e.g. \"a diamond\"."),
-    robots: Optional[int] = typer.Option(None, help="m, robots in the formation (Table 1: 70)."),
-    budget: Optional[int] = _BUDGET,
-    iterations: Optional[int] = typer.Option(None, help="--method paper: iterations of the search (50)."),
-    seed: int = typer.Option(0, help="Seed of the search's random generator: same seed, same result."),
     out: Path = typer.Option(Path("runs/formation"), help="Folder for formation.json and the figures."),
-    clip: Optional[str] = typer.Option(
-        None, help="Scorer: NAME:TAG (open_clip pretrained, needs the model hub or its cache), "
-                   "NAME:/path/to/weights.safetensors|.pt|.bin, or 'iou' (test scorer: IoU with the shape "
-                   "the prompt names). Default: the bundled offline model."),
-    precision: str = _PRECISION,
-    device: Optional[str] = _DEVICE,
-    method: str = _METHOD,
-    contour: Optional[str] = _CONTOUR,
-    batch_size: Optional[int] = typer.Option(None, help="Drawings per scorer call (64)."),
-    population: Optional[int] = typer.Option(None, help="--method paper: n, formations per iteration (Table 1: 1600)."),
-    best: Optional[int] = typer.Option(None, help="--method paper: b, best formations kept (Table 1: 40)."),
-    sampled: Optional[int] = typer.Option(None, help="--method paper: k, formations drawn in proportion to score "
-                                                     "(250)."),
-    interior: Optional[int] = typer.Option(None, help="--method paper: h, interior-move variants per best one (5)."),
-    random: Optional[int] = typer.Option(None, help="--method paper: r, new random formations per iteration (230)."),
-    lim: Optional[float] = typer.Option(None, help="--method paper: largest move per coordinate, in canvas units of "
-                                                   "100 (2)."),
-    warm_start: str = _WARM_START,
-    layout: str = _LAYOUT,
-    drawing: str = _DRAWING,
+    *,
+    search: dict[str, Any],
 ) -> None:
     """Search for the formation whose drawing best matches PROMPT (CLIPSwarm)."""
     from rich.console import Console
@@ -110,14 +67,10 @@ def formation(
         if is_snapshot(step):
             snapshots[step.iteration] = step.best_positions
 
-    [result] = find_formations([prompt], Console(stderr=True), clip=clip, precision=precision, device=device,
-                               seed=seed, on_iteration=snapshot, population=population, robots=robots,
-                               budget=budget, iterations=iterations, best=best, sampled=sampled, interior=interior, random=random,
-                               lim=lim, contour=contour, batch_size=batch_size, method=method,
-                               warm_start=warm_start, layout=layout, drawing=drawing)
+    [result] = find_formations([prompt], Console(stderr=True), on_iteration=snapshot, **search)
     path = result.save(out / "formation.json")
     figures = write_figures(out, result, snapshots)
-    print(f"{result.score:.4f} for {prompt!r} ({result.scorer}, seed {seed}): {path}, "
+    print(f"{result.score:.4f} for {prompt!r} ({result.scorer}, seed {search['seed']}): {path}, "
           f"{', '.join(f.name for f in figures)}")
 
 
@@ -230,6 +183,7 @@ def sitl_px4(
 
 
 @cli.command("plan")
+@with_search
 def plan(
     prompts: Optional[list[str]] = typer.Argument(
         None, help="What the swarm should draw, one formation per prompt, flown in order (searched first)."),
@@ -239,30 +193,23 @@ def plan(
     fleet: Optional[Path] = typer.Option(
         None, help="Fleet/show YAML: vehicles, show geometry, limits. "
                    "Default: 8 fake vehicles (sitl/fleet-fake.yaml)."),
-    out: Path = typer.Option(Path("plans/show"), help="Folder for plan.json, skybrush.zip and plan.png."),
+    out: Path = typer.Option(Path("plans/show"), help="Folder for plan.json, skybrush.zip, plan.png and the "
+                                                      "formations searched (formation.json; formation-1.json ... "
+                                                      "for several)."),
     assignment: str = typer.Option(
         "sum", help="sum: least total squared distance (straight synchronised moves then keep apart, CAPT); "
                     "bottleneck: shortest longest flight first, then least total."),
     repair: bool = typer.Option(
         True, help="Put vehicles whose straight moves would pass too close on separate layers; "
                    "--no-repair refuses such plans instead."),
-    clip: Optional[str] = typer.Option(None, help="Scorer for the search (see `formation --help`)."),
-    precision: str = _PRECISION,
-    device: Optional[str] = _DEVICE,
-    budget: Optional[int] = _BUDGET,
-    iterations: Optional[int] = typer.Option(None, help="--method paper: iterations of the search (50)."),
-    seed: int = typer.Option(0, help="Seed of the search."),
-    method: str = _METHOD,
-    warm_start: str = _WARM_START,
-    layout: str = _LAYOUT,
-    drawing: str = _DRAWING,
-    contour: Optional[str] = _CONTOUR,
+    *,
+    search: dict[str, Any],
 ) -> None:
     """Turn formations into a checked flight plan for the fleet (dry run: nothing flies)."""
     from rich.console import Console
 
     from clipswarm_gcs.fleet_file import FleetConfig, load_fleet
-    from clipswarm_gcs.formation.types import Formation
+    from clipswarm_gcs.pipeline import find_or_load, save_formations
     from clipswarm_gcs.planning.export import safety_table, violations_text, write_outputs
     from clipswarm_gcs.planning.planner import PlanOptions, plan_show
 
@@ -270,57 +217,22 @@ def plan(
         raise UserError("give either prompts or --formation files (not both)")
     options = PlanOptions(assignment=assignment, repair=repair)
     config = load_fleet(fleet) if fleet else FleetConfig.demo()
-    if formation:
-        shapes = [Formation.load(p) for p in formation]
-    else:
-        from clipswarm_gcs.formation.find import find_formations
-        from clipswarm_gcs.planning.geometry import required_spacing
-
-        shapes = find_formations(prompts, Console(stderr=True), clip=clip, precision=precision, device=device,
-                                 seed=seed, vehicles=len(config.vehicles), fleet_name=str(fleet or "the built-in fleet"),
-                                 spacing=required_spacing(config.show, config.limits), budget=budget,
-                                 iterations=iterations, method=method, warm_start=warm_start, layout=layout, drawing=drawing,
-                                 contour=contour)
-        for k, shape in enumerate(shapes):
-            shape.save(out / f"formation-{k + 1}.json")
+    shapes = find_or_load(prompts or [], formation or [], search, config, fleet, Console(stderr=True))
     result = plan_show(config, shapes, options)
     console = Console()
     console.print(safety_table(result.safety, result.names))
     if not result.safety.ok:
         console.print(violations_text(result.safety, result.names))
-    paths = write_outputs(result, out)
+    paths = list(write_outputs(result, out).values())  # a plan refused writes nothing
+    if prompts:  # the formations searched for it; files given are where they are
+        paths += save_formations(shapes, out)
     console.print(f"{int(result.active.sum())} vehicles, {result.duration:.1f} s, "
-                  f"{' > '.join(p.name for p in result.phases)}: {', '.join(str(p) for p in paths.values())}")
-
-
-_POLICY_HELP = ("What the fleet does on Ctrl-C, a lost link, a vehicle off its track or a refused command: "
-                "default (the faulty vehicle lands, the others hold, then land), hold-all, land-all, return-all.")
-
-
-def _flight_options(policy: str, rate: float, max_deviation: float, link_timeout: float, connect_timeout: float,
-                    preflight_timeout: float, min_battery: float):
-    from clipswarm_gcs.fleet.manager import FlightOptions
-    from clipswarm_gcs.fleet.policy import Policy
-
-    try:
-        chosen = Policy(policy)
-    except ValueError:
-        raise UserError(f"unknown --policy {policy!r}; use one of: {', '.join(p.value for p in Policy)}") from None
-    if not 2.0 < rate <= 100.0:
-        raise UserError(f"--rate {rate:g} Hz must be above PX4's 2 Hz offboard minimum and at most 100 Hz")
-    for flag, value, unit in (("--max-deviation", max_deviation, "m"), ("--link-timeout", link_timeout, "s"),
-                              ("--connect-timeout", connect_timeout, "s"),
-                              ("--preflight-timeout", preflight_timeout, "s")):
-        if not (math.isfinite(value) and value > 0):
-            raise UserError(f"{flag} {value:g} {unit} must be a number above 0")
-    if not 0.0 <= min_battery <= 100.0:
-        raise UserError(f"--min-battery {min_battery:g} must be a percentage, 0..100")
-    return FlightOptions(rate_hz=rate, policy=chosen, max_deviation_m=max_deviation, link_timeout_s=link_timeout,
-                         connect_timeout_s=connect_timeout, preflight_timeout_s=preflight_timeout,
-                         min_battery_pct=min_battery)
+                  f"{' > '.join(p.name for p in result.phases)}: {', '.join(map(str, paths))}")
 
 
 @cli.command("fly")
+@with_flight()
+@with_search
 def fly(
     prompts: Optional[list[str]] = typer.Argument(
         None, help="What the swarm should draw, e.g. \"a diamond\"; several: a show of one formation per "
@@ -332,33 +244,16 @@ def fly(
     formation: Optional[list[Path]] = typer.Option(
         None, "--formation", help="formation.json to fly (repeat for a show); skips the search. Prompts, if "
                                   "given, name them, one each."),
-    clip: Optional[str] = typer.Option(None, help="Scorer for the search (see `formation --help`) [bundled]."),
-    precision: str = _PRECISION,
-    device: Optional[str] = _DEVICE,
-    method: str = _METHOD,
-    warm_start: str = _WARM_START,
-    layout: str = _LAYOUT,
-    drawing: str = _DRAWING,
-    contour: Optional[str] = _CONTOUR,
-    robots: Optional[int] = typer.Option(None, help="Robots in each formation [every vehicle of the fleet]."),
-    budget: Optional[int] = _BUDGET,
-    iterations: Optional[int] = typer.Option(None, help="--method paper: iterations of the search [50]."),
-    population: Optional[int] = typer.Option(None, help="--method paper: formations per iteration [1600]."),
-    seed: int = typer.Option(0, help="Seed of the search."),
     missions: Path = typer.Option(Path("missions"), help="Folder for the mission record (one sub-folder per run)."),
-    policy: str = typer.Option("default", help=_POLICY_HELP),
-    rate: float = typer.Option(20.0, help="Setpoints per second to every vehicle (PX4 needs > 2)."),
-    max_deviation: float = typer.Option(3.0, help="Metres off its setpoint that make a vehicle faulty."),
-    link_timeout: float = typer.Option(1.5, help="Seconds without telemetry that make a link lost."),
-    connect_timeout: float = typer.Option(15.0, help="Seconds to wait for every vehicle of the fleet file."),
-    preflight_timeout: float = typer.Option(15.0, help="Seconds to wait for every vehicle to pass preflight."),
-    min_battery: float = typer.Option(30.0, help="Preflight: lowest battery charge (percent) to take off with."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Search, plan and export only; connect to nothing."),
     live: bool = typer.Option(True, help="Live table of the vehicles (only on a terminal)."),
     view: bool = typer.Option(False, "--view", help="Serve a live 3D web page of the flight and print its URL "
                                                     "(read-only; the flight never waits for it)."),
     view_host: str = _VIEW_HOST,
     view_port: int = _VIEW_PORT,
+    *,
+    search: dict[str, Any],
+    flight: FlightOptions,
 ) -> None:
     """Search a formation for each of PROMPTS, plan the show from the vehicles' positions and fly it; record
     everything."""
@@ -366,19 +261,15 @@ def fly(
 
     from clipswarm_gcs.pipeline import fly_show
 
-    options = _flight_options(policy, rate, max_deviation, link_timeout, connect_timeout, preflight_timeout,
-                              min_battery)
     address = _view_address(view_host, view_port)
-    search = dict(clip=clip, precision=precision, device=device, seed=seed, method=method, warm_start=warm_start,
-                  layout=layout, drawing=drawing, contour=contour, robots=robots, budget=budget,
-                  iterations=iterations, population=population)
     result = fly_show(prompts or [], fleet, formation_paths=formation or [], search=search, missions=missions,
-                      options=options, dry_run=dry_run, live=live, console=Console(stderr=True),
+                      options=flight, dry_run=dry_run, live=live, console=Console(stderr=True),
                       view=address if view else None)
     raise typer.Exit(result.exit_code)
 
 
 @cli.command("replay")
+@with_flight(panel="Flight, with --fly")
 def replay(
     record: Path = typer.Argument(..., help="A mission folder (missions/<run>) or its record.jsonl."),
     out: Optional[Path] = typer.Option(None, help="Folder for the plots [<mission folder>/replay]."),
@@ -388,15 +279,14 @@ def replay(
     fly_again: bool = typer.Option(False, "--fly", help="Fly the record's setpoints again on --fleet."),
     fleet: Optional[Path] = typer.Option(None, help="With --fly: the fleet to fly on [built-in fake fleet]."),
     missions: Path = typer.Option(Path("missions"), help="With --fly: folder for the new mission record."),
-    policy: str = typer.Option("default", help=_POLICY_HELP),
-    rate: float = typer.Option(20.0, help="With --fly: setpoints per second to every vehicle."),
-    max_deviation: float = typer.Option(3.0, help="With --fly: metres off its setpoint that make a vehicle faulty."),
     live: bool = typer.Option(True, help="With --fly: live table of the vehicles."),
     view: bool = typer.Option(False, "--view", help="Serve the mission as a 3D web page to play and scrub "
                                                     "(instead of the plots; Ctrl-C stops it); with --fly, "
                                                     "a live page of the new flight."),
     view_host: str = _VIEW_HOST,
     view_port: int = _VIEW_PORT,
+    *,
+    flight: FlightOptions,
 ) -> None:
     """Show what was planned against what was flown (tracking errors, plots, animation), or fly it again."""
     from rich.console import Console
@@ -413,8 +303,7 @@ def replay(
     if fly_again:
         from clipswarm_gcs.pipeline import refly_record
 
-        options = _flight_options(policy, rate, max_deviation, 1.5, 15.0, 15.0, 30.0)
-        result = refly_record(record, fleet, missions=missions, options=options, live=live, console=console,
+        result = refly_record(record, fleet, missions=missions, options=flight, live=live, console=console,
                               view=address if view else None)
         raise typer.Exit(result.exit_code)
     replay_report(record, out=out, plots=plots, animation=animate, fps=fps, console=console)

@@ -1,5 +1,6 @@
 """The application pipeline, text -> formation -> plan -> flight -> record: the `fly` and
-`replay --fly` commands.
+`replay --fly` commands, and the formations `plan` and `fly` both search for or load
+(`find_or_load`) and save (`save_formations`).
 
 Order matters for safety: everything a user can get wrong (fleet file, fault settings,
 scorer, prompt, formation, plan) is checked before any vehicle is touched; the plan is
@@ -88,8 +89,32 @@ def plan_for(config: FleetConfig, formations: Sequence[Formation], start: StartS
 
 
 def formation_names(count: int) -> list[str]:
-    """Where a mission folder keeps its formations: formation.json for one, formation-1.json ... for several."""
+    """Where a plan or mission folder keeps its formations: formation.json for one (as `formation` writes
+    it), formation-1.json ... in flying order for several."""
     return ["formation.json"] if count == 1 else [f"formation-{k + 1}.json" for k in range(count)]
+
+
+def find_or_load(prompts: Sequence[str], formation_paths: Sequence[Path], search: dict[str, Any],
+                 config: FleetConfig, fleet_path: Path | None, console: Console) -> list[Formation]:
+    """The formations of a show (`plan`, `fly`): the files `formation_paths`, else one searched for each
+    of `prompts` with `search` (`find_formations`' keywords), for the fleet's vehicles and spacing."""
+    if formation_paths:
+        return [Formation.load(p) for p in formation_paths]
+    from clipswarm_gcs.formation.find import find_formations
+    from clipswarm_gcs.planning.geometry import required_spacing
+
+    found = find_formations(prompts, console, vehicles=len(config.vehicles),
+                            fleet_name=str(fleet_path or "the built-in fleet"),
+                            spacing=required_spacing(config.show, config.limits), **search)
+    for f in found:
+        console.print(f"formation {f.prompt!r}: {f.robots} robots, score {f.score:.4f} ({f.scorer}), "
+                      f"light {f.colour.name}")
+    return found
+
+
+def save_formations(formations: Sequence[Formation], folder: Path) -> list[Path]:
+    """Each formation into `folder`, named by `formation_names`."""
+    return [f.save(folder / name) for f, name in zip(formations, formation_names(len(formations)))]
 
 
 def preflight_table(checks: list[PreflightCheck]) -> Table:
@@ -255,21 +280,10 @@ def fly_show(prompts: Sequence[str], fleet_path: Path | None, *, formation_paths
     config, text = read_fleet(fleet_path)
     if not dry_run:
         simulated_fleet(config)  # checked now, not after the search
-    if formation_paths:
-        formations = [Formation.load(p) for p in formation_paths]
-    else:
-        from clipswarm_gcs.formation.find import find_formations
-        from clipswarm_gcs.planning.geometry import required_spacing
-
-        formations = find_formations(prompts, console, vehicles=len(config.vehicles),
-                                     fleet_name=str(fleet_path or "the built-in fleet"),
-                                     spacing=required_spacing(config.show, config.limits), **search)
-        for f in formations:
-            console.print(f"formation {f.prompt!r}: {f.robots} robots, score {f.score:.4f} ({f.scorer}), "
-                          f"light {f.colour.name}")
+    formations = find_or_load(prompts, formation_paths, search, config, fleet_path, console)
     names = list(prompts) or [f.prompt for f in formations]
     mission_dir = new_mission_dir(missions, " ".join(names))
-    saved = [str(f.save(mission_dir / name)) for f, name in zip(formations, formation_names(len(formations)))]
+    saved = [str(path) for path in save_formations(formations, mission_dir)]
     if dry_run:
         plan = plan_for(config, formations)
         files = write_outputs(plan, mission_dir)

@@ -44,9 +44,8 @@ from eval_formations import PROMPTS
 from clipswarm_gcs.fleet_file import FleetConfig
 from clipswarm_gcs.formation.layout import (EVEN_STRETCH, IOU_RESOLUTION, formation_outline, largest_dark_stretch,
                                             on_outline_share, search_spacing, true_shape_iou)
-from clipswarm_gcs.formation.params import SearchParams
+from clipswarm_gcs.formation.params import DRAWINGS, SearchParams
 from clipswarm_gcs.formation.polish import LayoutChoice, choose_layout
-from clipswarm_gcs.formation.render import DRAWINGS
 from clipswarm_gcs.formation.scorers.bundled import load_bundled
 from clipswarm_gcs.formation.search import search
 from clipswarm_gcs.formation.shapes import shape_named_in

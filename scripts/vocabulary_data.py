@@ -19,7 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from clipswarm_gcs.formation.judge import CONCAVE_IOU, JUDGE_EXTENT, POSITIVE_IOU, normalized_contour_mask
-from clipswarm_gcs.formation.render import ContourKind, Drawer, DrawingKind
+from clipswarm_gcs.formation.params import ContourKind, DrawingKind
+from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.shapes import (PREDEFINED, interior_points, normalize_polygon, perimeter_points, place,
                                             polygon_mask)
 from clipswarm_gcs.formation.types import CANVAS

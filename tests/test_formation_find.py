@@ -10,6 +10,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import typer
 from rich.console import Console
 
 from clipswarm_gcs import cli
@@ -70,7 +71,7 @@ def test_formation_plan_and_fly_make_the_scorer_alike_and_record_it(monkeypatch,
     runs = {
         "formation": (["formation", "a square", *search_args, "--robots", "8", "--out", tmp_path / "f"],
                       tmp_path / "f" / "formation.json"),
-        "plan": (["plan", "a square", *search_args, "--out", tmp_path / "p"], tmp_path / "p" / "formation-1.json"),
+        "plan": (["plan", "a square", *search_args, "--out", tmp_path / "p"], tmp_path / "p" / "formation.json"),
         "fly": (["fly", "a square", *search_args, "--dry-run", "--missions", tmp_path / "m"], None),
     }
     params = {}
@@ -120,7 +121,8 @@ def test_no_warm_start_starts_from_uniform_formations_only(warm_start):
 
 def test_race_is_the_default_method_and_both_are_search_methods():
     assert SearchParams().method == "race" and SearchParams().warm_start == "extended"
-    assert cli._METHOD.default == SearchParams().method  # the CLI's default is the search's
+    [method] = [p for p in typer.main.get_command(cli.cli).commands["formation"].params if p.name == "method"]
+    assert method.default == SearchParams().method  # the CLI's default is the search's
     for name in METHODS:
         assert isinstance(make_method(name), SearchMethod) and make_method(name).name == name
     assert make_method("race") is not make_method("race")  # a fresh one a search: a method may remember

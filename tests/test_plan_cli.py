@@ -102,7 +102,7 @@ def test_plan_from_a_prompt_searches_first(monkeypatch, capsys, tmp_path):
     out = tmp_path / "prompt"
     code, _, err = run(monkeypatch, capsys, "plan", "a diamond", "--clip", "iou", "--budget", "60", "--out", out)
     assert code == 0, err
-    shape = Formation.load(out / "formation-1.json")
+    shape = Formation.load(out / "formation.json")  # one formation: named as `formation` and `fly` name it
     assert shape.prompt == "a diamond" and shape.robots == 8  # as many robots as the fleet has vehicles
     plan = json.loads((out / "plan.json").read_text())
     assert plan["formations"][0]["prompt"] == "a diamond"

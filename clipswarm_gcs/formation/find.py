@@ -33,21 +33,22 @@ from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.colour import choose_colour
 from clipswarm_gcs.formation.layout import check_layout, search_spacing
 from clipswarm_gcs.formation.methods import check_method
-from clipswarm_gcs.formation.params import SearchParams
+from clipswarm_gcs.formation.params import ContourKind, FindOptions, SearchParams
 from clipswarm_gcs.formation.polish import KEEP_TOLERANCE, LayoutChoice, choose_layout
-from clipswarm_gcs.formation.render import ContourKind
 from clipswarm_gcs.formation.scorers import Scorer, make_scorer
 from clipswarm_gcs.formation.search import Iteration, check_prompt, search, search_budget
 from clipswarm_gcs.formation.shapes import SHAPES, shape_named_in
 from clipswarm_gcs.formation.types import Formation
 
 
-def find_formations(prompts: Sequence[str], console: Console, *, clip: str | None = None, precision: str = "auto",
-                    device: str | None = None, seed: int = 0, vehicles: int | None = None,
-                    fleet_name: str = "the fleet", spacing: float = 0.0, layout: str = "outline",
+def find_formations(prompts: Sequence[str], console: Console, *, clip: str | None = FindOptions.clip,
+                    precision: str = FindOptions.precision, device: str | None = FindOptions.device,
+                    seed: int = FindOptions.seed, vehicles: int | None = None, fleet_name: str = "the fleet",
+                    spacing: float = 0.0, layout: str = FindOptions.layout,
                     on_iteration: Callable[[Iteration], None] | None = None, **settings: Any) -> list[Formation]:
     """One formation per prompt, searched in order with one scorer.
 
+    `clip`, `precision`, `device`, `seed` and `layout` are `FindOptions`' (their defaults too);
     `settings` are `SearchParams` fields (None: not given; `population` scales
     Table 1 as `SearchParams.scaled` does). With `vehicles` (a fleet's size)
     the formation has that many robots unless `robots` says fewer, and more is

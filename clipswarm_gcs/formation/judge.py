@@ -13,7 +13,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from clipswarm_gcs.formation.render import ContourKind, contour_mask, region_outline
+from clipswarm_gcs.formation.params import ContourKind
+from clipswarm_gcs.formation.render import contour_mask, region_outline
 from clipswarm_gcs.formation.shapes import SHAPES, polygon_mask
 
 JUDGE_RES, JUDGE_EXTENT = 160, 1.6

@@ -26,7 +26,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.formation.render import ContourKind, Drawer, region_outline
+from clipswarm_gcs.formation.params import ContourKind
+from clipswarm_gcs.formation.render import Drawer, region_outline
 from clipswarm_gcs.formation.shapes import SHAPES, polygon_mask
 from clipswarm_gcs.formation.judge import JUDGE_EXTENT, JUDGE_RES, normalized_contour_mask
 from clipswarm_gcs.formation.types import Formation

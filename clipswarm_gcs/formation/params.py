@@ -1,19 +1,28 @@
-"""A search's settings (`SearchParams`): what every method shares, and Algorithm 1's own, checked as given.
+"""A search's settings (`SearchParams`): what every method shares, and Algorithm 1's own, checked as given;
+and what a search is run with beside them (`FindOptions`).
 
 Its own module so that the search loop, the methods and the commands all read
-one plain dataclass and none of them needs another's code to do so. The
-method's name is checked where a method is made (`methods.check_method`), not
-here, so that this module depends on no method.
+one plain dataclass and none of them needs another's code to do so: the names
+the drawing, contour and warm-start settings may take are defined here, and the
+drawer and the warm start read them from here. The method's name is checked
+where a method is made (`methods.check_method`), not here, so that this module
+depends on no method. It imports nothing heavy, so the command line reads its
+defaults without loading the search.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.formation.render import CONTOURS, DRAWINGS, ContourKind, DrawingKind
-from clipswarm_gcs.formation.start import WARM_STARTS, WarmStart
+
+ContourKind = Literal["hull", "alpha"]
+CONTOURS: tuple[str, ...] = ("hull", "alpha")
+DrawingKind = Literal["contour", "lights"]
+DRAWINGS: tuple[str, ...] = ("contour", "lights")
+WarmStart = Literal["paper", "extended", "none"]
+WARM_STARTS: tuple[str, ...] = ("paper", "extended", "none")
 
 
 @dataclass(frozen=True)
@@ -83,3 +92,17 @@ class SearchParams:
         """The parts of every population after the first, in their order."""
         return {"best": self.best, "altered": self.altered, "interior": self.best * self.interior,
                 "sampled": self.sampled, "random": self.random}
+
+
+@dataclass(frozen=True)
+class FindOptions:
+    """What `find.find_formations` runs a search with beside its `SearchParams`: the scorer (`clip`,
+    `precision`, `device`, as `scorers.make_scorer` takes them), the seed, and what is done with the
+    formation found (`layout`, as `layout.check_layout` knows them). Their defaults are
+    `find_formations`' and the command line's."""
+
+    clip: str | None = None  # None: the bundled model
+    precision: str = "auto"  # fp32 | bf16 | auto
+    device: str | None = None  # None: cuda when present
+    seed: int = 0
+    layout: str = "outline"  # "outline" | "found"

@@ -44,7 +44,8 @@ import numpy as np
 from clipswarm_gcs.formation.layout import (IOU_RESOLUTION, LayoutError, arc_lengths, formation_outline,
                                             lay_on_outline, outline_corners, outline_layout, outline_unit,
                                             shape_distance, shape_region)
-from clipswarm_gcs.formation.render import ContourKind, Drawer
+from clipswarm_gcs.formation.params import ContourKind
+from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers import Scorer
 from clipswarm_gcs.formation.types import CANVAS, Formation
 

@@ -20,18 +20,15 @@ margin; image rows run downwards, so y is flipped here and only here.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 import cv2
 import numpy as np
 from scipy.spatial import Delaunay, QhullError
 
+from clipswarm_gcs.formation.params import CONTOURS, DRAWINGS, ContourKind, DrawingKind
 from clipswarm_gcs.formation.types import CANVAS
 
-ContourKind = Literal["hull", "alpha"]
-CONTOURS: tuple[str, ...] = ("hull", "alpha")
-DrawingKind = Literal["contour", "lights"]
-DRAWINGS: tuple[str, ...] = ("contour", "lights")
 GLOW_SIGMA = 1.5
 """Spread of a light's glow (Gaussian sigma) in dot radii: at 96 px a halo ~3 px wide around a 3 px dot."""
 GLOW_GAIN = 2.0

@@ -27,8 +27,8 @@ import numpy as np
 
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.methods import SearchMethod, make_method
-from clipswarm_gcs.formation.params import SearchParams
-from clipswarm_gcs.formation.render import ContourKind, Drawer, DrawingKind
+from clipswarm_gcs.formation.params import ContourKind, DrawingKind, SearchParams
+from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers import Differentiable, Scorer
 from clipswarm_gcs.formation.types import CANVAS, Formation
 

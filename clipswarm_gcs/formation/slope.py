@@ -23,7 +23,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from clipswarm_gcs.formation.render import GLOW_GAIN, ContourKind, Drawer, DrawingKind
+from clipswarm_gcs.formation.params import ContourKind, DrawingKind
+from clipswarm_gcs.formation.render import GLOW_GAIN, Drawer
 from clipswarm_gcs.formation.scorers import Differentiable
 
 GRADIENT_COST = 3

@@ -11,15 +11,12 @@ uniform formations only. Any search method starts from here.
 
 from __future__ import annotations
 
-from typing import Literal
-
 import numpy as np
 
+from clipswarm_gcs.formation.params import WarmStart
 from clipswarm_gcs.formation.shapes import PREDEFINED, SHAPES, place, sample_formation
 from clipswarm_gcs.formation.types import CANVAS
 
-WarmStart = Literal["paper", "extended", "none"]
-WARM_STARTS: tuple[str, ...] = ("paper", "extended", "none")
 WARM_SHARE = 0.3
 """Share of the first population the warm start fills; the paper says only "some"."""
 WARM_SIZE = 0.7 * CANVAS

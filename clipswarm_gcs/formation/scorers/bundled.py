@@ -27,8 +27,8 @@ from typing import Any
 import torch
 
 from clipswarm_gcs.errors import UserError
+from clipswarm_gcs.formation.params import ContourKind
 from clipswarm_gcs.formation.scorers.openclip import ClipScorer, ImageNorm, resolve_device
-from clipswarm_gcs.formation.render import ContourKind
 from clipswarm_gcs.formation.shapes import words
 
 log = logging.getLogger(__name__)
