@@ -45,7 +45,7 @@ class Flag:
     field: str
     help: str
     word: str | None = None  # the flag is --WORD; None: the field's name, dashed
-    unset: bool = False  # left out, the command gets None, "not given", and the search decides (--help shows the field's)
+    unset: bool = False  # left out, the command gets None ("not given": the search decides); --help shows the field's
     shown: str | None = None  # the default as --help words it, where the field's own value would mislead
     panel: str | None = None  # --help's heading; None: the group's
     check: Check | None = None

@@ -143,8 +143,9 @@ def test_flight_options_reach_fly_and_replay_fly_checked(monkeypatch, capsys, tm
 
 
 def test_help_groups_the_shared_options_under_their_headings():
-    for command, panels in (("formation", ["Search", "Search, --method paper only"]), ("plan", ["Search"]),
-                            ("fly", ["Search", "Search, --method paper only", "Flight"]), ("replay", ["Flight, with --fly"])):
+    paper = "Search, --method paper only"
+    for command, panels in (("formation", ["Search", paper]), ("plan", ["Search", paper]),
+                            ("fly", ["Search", paper, "Flight"]), ("replay", ["Flight, with --fly"])):
         done = CliRunner().invoke(cli.cli, [command, "--help"], env={"COLUMNS": "160"})
         assert done.exit_code == 0, done.output
         for panel in panels:

@@ -68,7 +68,8 @@ def test_a_dot_moves_with_its_robot_by_fractions_of_a_pixel():
     coverage table's 1/8 pixel, where a dot stamped at the rounded pixel would jump from 0 to 1 pixel at once."""
     drawer = Drawer(96, "hull", drawing="lights")
     steps = np.linspace(0.0, 1.0, 11)
-    robots = np.array([[40.0, 40.0], [60.0, 40.0], [50.0, 60.0]]) + (steps / drawer.geometry.scale)[:, None, None] * [1, 0]
+    step = steps / drawer.geometry.scale
+    robots = np.array([[40.0, 40.0], [60.0, 40.0], [50.0, 60.0]]) + step[:, None, None] * [1, 0]
     stamp = render.DotStamp(1)
     centres = []
     for formation in robots:
