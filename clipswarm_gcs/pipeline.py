@@ -1,5 +1,6 @@
 """The application pipeline, text -> formation -> plan -> flight -> record: the `fly` and
-`replay --fly` commands.
+`replay --fly` commands, and the formations `plan` and `fly` both search for or load
+(`find_or_load`) and save (`save_formations`).
 
 Order matters for safety: everything a user can get wrong (fleet file, fault settings,
 scorer, prompt, formation, plan) is checked before any vehicle is touched; the plan is
@@ -18,7 +19,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from rich.console import Console
 from rich.table import Table
 
@@ -32,8 +32,9 @@ from clipswarm_gcs.fleet.px4_sitl import Px4Fleet, px4_fleet
 from clipswarm_gcs.fleet.sitl import fake_fleet
 from clipswarm_gcs.fleet.stream import PlanPath
 from clipswarm_gcs.formation.types import Formation
+from clipswarm_gcs.mission.analysis import TrackingError, touchdowns, tracking_errors
 from clipswarm_gcs.mission.record import RECORD_NAME, MissionRecord, MissionWriter, new_mission_dir
-from clipswarm_gcs.mission.replay import TrackingError, errors_table, touchdowns, tracking_errors
+from clipswarm_gcs.mission.report import errors_table
 from clipswarm_gcs.planning.export import write_outputs
 from clipswarm_gcs.planning.types import Plan
 from clipswarm_gcs.sim.fleet import FakeFleet
@@ -43,7 +44,6 @@ ViewAt = tuple[str, int]
 """Where a live web view of the flight listens: host, port (0: any free port)."""
 PX4_DIR = "px4"
 """Sub-folder of a mission folder where PX4 SITL instances started for it work and log."""
-RESAMPLING_SLACK = 1.05
 
 
 @dataclass
@@ -89,8 +89,32 @@ def plan_for(config: FleetConfig, formations: Sequence[Formation], start: StartS
 
 
 def formation_names(count: int) -> list[str]:
-    """Where a mission folder keeps its formations: formation.json for one, formation-1.json ... for several."""
+    """Where a plan or mission folder keeps its formations: formation.json for one (as `formation` writes
+    it), formation-1.json ... in flying order for several."""
     return ["formation.json"] if count == 1 else [f"formation-{k + 1}.json" for k in range(count)]
+
+
+def find_or_load(prompts: Sequence[str], formation_paths: Sequence[Path], search: dict[str, Any],
+                 config: FleetConfig, fleet_path: Path | None, console: Console) -> list[Formation]:
+    """The formations of a show (`plan`, `fly`): the files `formation_paths`, else one searched for each
+    of `prompts` with `search` (`find_formations`' keywords), for the fleet's vehicles and spacing."""
+    if formation_paths:
+        return [Formation.load(p) for p in formation_paths]
+    from clipswarm_gcs.formation.find import find_formations
+    from clipswarm_gcs.planning.geometry import required_spacing
+
+    found = find_formations(prompts, console, vehicles=len(config.vehicles),
+                            fleet_name=str(fleet_path or "the built-in fleet"),
+                            spacing=required_spacing(config.show, config.limits), **search)
+    for f in found:
+        console.print(f"formation {f.prompt!r}: {f.robots} robots, score {f.score:.4f} ({f.scorer}), "
+                      f"light {f.colour.name}")
+    return found
+
+
+def save_formations(formations: Sequence[Formation], folder: Path) -> list[Path]:
+    """Each formation into `folder`, named by `formation_names`."""
+    return [f.save(folder / name) for f, name in zip(formations, formation_names(len(formations)))]
 
 
 def preflight_table(checks: list[PreflightCheck]) -> Table:
@@ -256,21 +280,10 @@ def fly_show(prompts: Sequence[str], fleet_path: Path | None, *, formation_paths
     config, text = read_fleet(fleet_path)
     if not dry_run:
         simulated_fleet(config)  # checked now, not after the search
-    if formation_paths:
-        formations = [Formation.load(p) for p in formation_paths]
-    else:
-        from clipswarm_gcs.formation.find import find_formations
-        from clipswarm_gcs.planning.geometry import required_spacing
-
-        formations = find_formations(prompts, console, vehicles=len(config.vehicles),
-                                     fleet_name=str(fleet_path or "the built-in fleet"),
-                                     spacing=required_spacing(config.show, config.limits), **search)
-        for f in formations:
-            console.print(f"formation {f.prompt!r}: {f.robots} robots, score {f.score:.4f} ({f.scorer}), "
-                          f"light {f.colour.name}")
+    formations = find_or_load(prompts, formation_paths, search, config, fleet_path, console)
     names = list(prompts) or [f.prompt for f in formations]
     mission_dir = new_mission_dir(missions, " ".join(names))
-    saved = [str(f.save(mission_dir / name)) for f, name in zip(formations, formation_names(len(formations)))]
+    saved = [str(path) for path in save_formations(formations, mission_dir)]
     if dry_run:
         plan = plan_for(config, formations)
         files = write_outputs(plan, mission_dir)
@@ -289,7 +302,7 @@ def fly_show(prompts: Sequence[str], fleet_path: Path | None, *, formation_paths
 def refly_record(record_path: Path, fleet_path: Path, *, missions: Path, options: FlightOptions, live: bool,
                  console: Console, view: ViewAt | None = None) -> MissionResult:
     """`clipswarm-gcs replay --fly`: fly a completed mission's setpoints again on a fleet."""
-    from clipswarm_gcs.mission.replay import recorded_plan
+    from clipswarm_gcs.mission.refly import recorded_plan, rehomed
 
     rec = MissionRecord.load(record_path)
     recorded = recorded_plan(rec)
@@ -299,22 +312,7 @@ def refly_record(record_path: Path, fleet_path: Path, *, missions: Path, options
         raise UserError(f"the record flew sysids {missing}, which {fleet_path} does not list")
 
     def make_plan(start: StartState) -> Plan:
-        origin_of = dict(zip(start.sysids, start.origins))
-        for v in recorded.vehicles:
-            offset = float(np.linalg.norm(origin_of[v["sysid"]][:2] - np.asarray(v["home"])[:2]))
-            if offset > options.home_tolerance_m:
-                raise UserError(f"{v['name']} stands {offset:.1f} m from where it flew from in the record; "
-                                f"re-flying needs it within {options.home_tolerance_m:g} m, nothing was armed")
-            v["home"] = [float(x) for x in origin_of[v["sysid"]]]
-        from clipswarm_gcs.fleet_file import Limits
-        from clipswarm_gcs.planning.safety import check
-
-        # Resampled 20 Hz setpoints: speeds and accelerations get 5 % slack, distances none.
-        slack = {k: v * RESAMPLING_SLACK for k, v in recorded.limits.items()
-                 if k.startswith("max_speed") or k == "max_acceleration"}
-        recorded.safety = check(recorded.positions, recorded.velocities, recorded.sample_hz,
-                                Limits.model_validate({**recorded.limits, **slack}))
-        return recorded
+        return rehomed(recorded, dict(zip(start.sysids, start.origins)), options.home_tolerance_m)
 
     mission_dir = new_mission_dir(missions, f"refly-{rec.path.parent.name}")
     meta = {"command": "replay --fly", "replay_of": str(rec.path), "policy": options.policy.value,

@@ -17,8 +17,10 @@ the drawing chosen per prompt, the layout polish), at each robot count. Its foun
 centred and scaled to area 1 (`judge.normalized_contour_mask`, 160 px) and compared by IoU
 with the case's silhouette and with 20 other silhouettes of the same set (drawn by seed):
 recognised when its own is the highest. Prints a line per search and a summary table
-(recognition top-1, median IoU, time per prompt); `--figure` draws 24 found formations beside
-their silhouettes.
+(recognition top-1, median IoU, time per prompt) and, beside the recognition, that of the
+drawing the model was trained on for the same name, itself (held out: Material Design's cat against
+Font Awesome's cat and 20 other Font Awesome drawings), which no search can be expected to beat by
+much. `--figure` draws 24 found formations beside their silhouettes.
 """
 
 from __future__ import annotations
@@ -59,10 +61,11 @@ DISTRACTORS = 20
 def cases(which: str, lib: shape_library.Library, seed: int) -> list[dict]:
     """(prompt, silhouette, 20 other silhouettes of the same set) for one set."""
     rng = np.random.default_rng(seed)
-    if which == "held-out":
-        pool = [(f"a {name}", poly) for name, poly in lib.held_out]
+    by_phrase = {p: c for c in lib.classes for p in c.phrases}
+    if which == "held-out":  # the drawing of the class its name reaches, if any (a name shared is no class's)
+        pool = [(f"a {name}", poly, getattr(by_phrase.get(name), "polygons", [None])[0])
+                for name, poly in lib.held_out]
     else:
-        by_phrase = {p: c for c in lib.classes for p in c.phrases}
         pool = []
         for prompt in EVERYDAY:
             words = prompt.split(" ", 1)[1].lower()
@@ -70,16 +73,16 @@ def cases(which: str, lib: shape_library.Library, seed: int) -> list[dict]:
             if c is None:
                 print(f"  no class answers {prompt!r}: left out")
                 continue
-            pool.append((prompt, c.polygons[0]))
+            pool.append((prompt, c.polygons[0], c.polygons[0]))
         others = [c.polygons[0] for c in lib.classes]
     out = []
-    for i, (prompt, poly) in enumerate(pool):
+    for i, (prompt, poly, drawing) in enumerate(pool):
         if which == "held-out":
             picks = rng.choice([j for j in range(len(pool)) if j != i], DISTRACTORS, replace=False)
             rivals = [pool[j][1] for j in picks]
         else:
             rivals = [others[j] for j in rng.choice(len(others), DISTRACTORS, replace=False)]
-        out.append({"set": which, "prompt": prompt, "silhouette": poly, "rivals": rivals})
+        out.append({"set": which, "prompt": prompt, "silhouette": poly, "rivals": rivals, "trained": drawing})
     return out
 
 
@@ -89,7 +92,16 @@ def masks(polys: list[np.ndarray]) -> np.ndarray:
 
 def judge(positions: np.ndarray, contour: str, case: dict) -> tuple[float, bool, float]:
     """(IoU with its silhouette, recognised, best rival's IoU)."""
-    found = normalized_contour_mask(positions, contour).ravel().astype(np.float32)
+    return judge_mask(normalized_contour_mask(positions, contour).ravel().astype(np.float32), case)
+
+
+def ceiling(case: dict) -> bool:
+    """Whether the drawing the model was trained on for the prompt's name, itself and not drawn by robots,
+    is recognised against the case's silhouette and rivals: the best any search can expect from drawing it."""
+    return case["trained"] is not None and judge_mask(masks([case["trained"]])[0], case)[1]
+
+
+def judge_mask(found: np.ndarray, case: dict) -> tuple[float, bool, float]:
     ref = masks([case["silhouette"], *case["rivals"]])
     inter = ref @ found
     ious = inter / np.maximum(ref.sum(1) + found.sum() - inter, 1)
@@ -113,14 +125,16 @@ def main() -> None:
 
     runs = ([r for path in args.merge for r in json.loads(path.read_text())["runs"]] if args.merge
             else run_cases(args))
-    print("\n| set | robots | cases | recognised (top-1 of 21) | median IoU | median s / prompt |")
-    print("|---|---|---|---|---|---|")
+    print("\n| set | robots | cases | recognised (top-1 of 21) | the trained drawing itself | median IoU | "
+          "median s / prompt |")
+    print("|---|---|---|---|---|---|---|")
     for which in dict.fromkeys(r["set"] for r in runs):
         for robots in sorted({r["robots"] for r in runs}):
             rs = [r for r in runs if r["set"] == which and r["robots"] == robots]
             if not rs:
                 continue
-            print(f"| {which} | {robots} | {len(rs)} | {np.mean([r['recognised'] for r in rs]):.1%} | "
+            top = np.mean([r.get("ceiling", np.nan) for r in rs])
+            print(f"| {which} | {robots} | {len(rs)} | {np.mean([r['recognised'] for r in rs]):.1%} | {top:.1%} | "
                   f"{np.median([r['iou'] for r in rs]):.3f} | {np.median([r['seconds'] for r in rs]):.1f} |")
     if args.json:
         args.json.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "runs": runs}))
@@ -146,7 +160,7 @@ def run_cases(args: argparse.Namespace) -> list[dict]:
             contour = f.params["contour"]
             iou, ok, rival = judge(f.positions, contour, case)
             runs.append({"set": case["set"], "prompt": case["prompt"], "robots": robots, "contour": contour,
-                         "iou": iou, "recognised": ok, "best_rival_iou": rival, "score": f.score, "seconds": dt,
+                         "iou": iou, "recognised": ok, "best_rival_iou": rival, "ceiling": ceiling(case), "score": f.score, "seconds": dt,
                          "positions": f.positions.tolist(), "silhouette": case["silhouette"].tolist()})
             print(f"{case['set']:8s} {case['prompt']!r:24s} m {robots}: IoU {iou:.3f} (rival {rival:.3f}) "
                   f"{'yes' if ok else 'NO '} {contour} {dt:.0f} s", flush=True)

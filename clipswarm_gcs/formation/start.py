@@ -20,15 +20,13 @@ population, and the search then climbs what the model judges from there.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Literal
 
 import numpy as np
 
+from clipswarm_gcs.formation.params import WarmStart
 from clipswarm_gcs.formation.shapes import PREDEFINED, SHAPES, Shape, place, sample_formation
 from clipswarm_gcs.formation.types import CANVAS
 
-WarmStart = Literal["paper", "extended", "none"]
-WARM_STARTS: tuple[str, ...] = ("paper", "extended", "none")
 WARM_SHARE = 0.3
 """Share of the first population the warm start fills; the paper says only "some"."""
 WARM_SIZE = 0.7 * CANVAS

@@ -28,8 +28,8 @@ import numpy as np
 import torch
 
 from clipswarm_gcs.errors import UserError
+from clipswarm_gcs.formation.params import ContourKind
 from clipswarm_gcs.formation.scorers.openclip import ClipScorer, ImageNorm, resolve_device
-from clipswarm_gcs.formation.render import ContourKind
 from clipswarm_gcs.formation.shapes import Shape, words
 
 log = logging.getLogger(__name__)
