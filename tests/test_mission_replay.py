@@ -6,6 +6,7 @@ import shutil
 
 import numpy as np
 import pytest
+from rich.console import Console
 
 from clipswarm_gcs.colour import NAMED, NEUTRAL
 from clipswarm_gcs.errors import UserError
@@ -14,9 +15,10 @@ from clipswarm_gcs.fleet.stream import PlanPath
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.mission.record import RECORD_NAME, MissionRecord, MissionWriter
 from clipswarm_gcs.frames import enu_to_ned
-from clipswarm_gcs.mission.analysis import closest_flown, lights_flown, plan_times, tracking_errors
+from clipswarm_gcs.mission.analysis import (closest_flown, lights_flown, plan_times, tracking_allowance,
+                                            tracking_errors)
 from clipswarm_gcs.mission.refly import recorded_plan, rehomed
-from clipswarm_gcs.mission.report import animate_record, plot_record
+from clipswarm_gcs.mission.report import allowance_line, animate_record, errors_table, plot_record
 from clipswarm_gcs.planning.planner import plan_show
 
 OFFSET = 0.25  # metres vehicle 1 flies north of its setpoint
@@ -82,9 +84,24 @@ def test_tracking_errors_are_what_was_put_in(record):
     assert sorted(errors) == [1, 2, 3, 4]
     assert errors[1].mean_m == pytest.approx(OFFSET, abs=0.01) and errors[1].max_m == pytest.approx(OFFSET, abs=0.02)
     assert errors[1].hold_end_m == pytest.approx(OFFSET, abs=1e-3)
+    assert errors[1].p99_m == pytest.approx(OFFSET, abs=0.02) and errors[2].p99_m <= errors[2].max_m
     for sid in (2, 3, 4):  # only the linear interpolation between 20 Hz setpoints
         assert errors[sid].max_m < 0.02 and errors[sid].hold_end_m < 1e-3
     assert errors[2].samples > 200
+
+
+def test_replay_marks_the_vehicles_past_the_plans_tracking_allowance(record):
+    allowance = tracking_allowance(record)
+    assert allowance == record.plan["limits"]["tracking_allowance"] and allowance > OFFSET
+    errors = tracking_errors(record)
+    assert allowance_line(errors, {1: "drone-1"}, allowance) is None  # 0.25 m off is within the allowance
+    line = allowance_line(errors, {1: "drone-1"}, OFFSET / 2)
+    assert line.startswith(f"past the tracking allowance of {OFFSET / 2:g} m: drone-1 0.25 m (p99 0.25)")
+    assert "2 " not in line.split(":")[1].split(";")[0]  # vehicles 2-4 track to 0.02 m: not named
+    console = Console(record=True, width=160)
+    console.print(errors_table(errors, {}, None, OFFSET / 2))
+    rows = {line.split()[1]: line for line in console.export_text().splitlines() if line.strip()[:1] in "│┃"}
+    assert "past" in rows["1"] and "past" not in rows["2"]
 
 
 def test_plots_and_gif(record, tmp_path):

@@ -1,8 +1,9 @@
 """What a mission record says about its flight: the app's analysis of planned against flown.
 
 - `tracking_errors`: per vehicle, the distance between each telemetry position and the
-  setpoint in force at that moment, while the vehicle followed the plan (mean, max), and
-  the same over the last second of each formation hold (how well the shape was held).
+  setpoint in force at that moment, while the vehicle followed the plan (mean, 99th
+  percentile, max), and the same over the last second of each formation hold (how well the
+  shape was held); `tracking_allowance` is what the plan kept room for.
 - `touchdowns`: how far from home each vehicle touched down (the manager's events).
 - `closest_flown`: the closest two vehicles came in the air, from telemetry, beside the
   closest pair of the plan (`closest_planned`).
@@ -40,6 +41,7 @@ class TrackingError:
     sysid: int
     samples: int
     mean_m: float
+    p99_m: float
     max_m: float
     hold_end_m: float  # mean error over the last second of the formation hold(s); nan if never held
 
@@ -93,8 +95,15 @@ def tracking_errors(rec: MissionRecord) -> list[TrackingError]:
         ends = [err[(plan_t >= h.t_end - HOLD_END_S) & (plan_t <= h.t_end)] for h in holds]
         ends = [e for e in ends if len(e)]
         hold_end = float(np.mean(np.concatenate(ends))) if ends else math.nan
-        out.append(TrackingError(sid, len(err), float(err.mean()), float(err.max()), hold_end))
+        out.append(TrackingError(sid, len(err), float(err.mean()), float(np.percentile(err, 99)), float(err.max()),
+                                 hold_end))
     return out
+
+
+def tracking_allowance(rec: MissionRecord) -> float | None:
+    """The tracking allowance (m) the record's plan kept its setpoints apart for, or None without a plan:
+    a vehicle further off its setpoint than this flew closer to the others than the plan allowed for."""
+    return None if rec.plan is None else rec.plan["limits"].get("tracking_allowance")
 
 
 def plan_times(rec: MissionRecord, times: np.ndarray) -> np.ndarray:

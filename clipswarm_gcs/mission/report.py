@@ -25,25 +25,45 @@ from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.frames import heading_axes, ned_to_enu
 from clipswarm_gcs.mission.analysis import (ClosestPair, TrackingError, closest_flown, closest_planned, flown_enu,
                                             lights_flown, lights_shown, plan_times, require_plan, touchdowns,
-                                            tracking_errors, vehicle_errors)
+                                            tracking_allowance, tracking_errors, vehicle_errors)
 from clipswarm_gcs.mission.record import MissionRecord
 from clipswarm_gcs.planning.types import Plan
 
 
-def errors_table(errors: list[TrackingError], names: dict[int, str], landed_at: dict[int, float] | None = None
-                 ) -> Any:
-    """A rich Table of per-vehicle tracking errors, and the touchdown distances from home if given."""
+def errors_table(errors: list[TrackingError], names: dict[int, str], landed_at: dict[int, float] | None = None,
+                 allowance: float | None = None) -> Any:
+    """A rich Table of per-vehicle tracking errors, and the touchdown distances from home if given; with the
+    plan's tracking `allowance`, the worst and 99th-percentile errors past it are marked."""
     from rich.table import Table
 
     landed_at = landed_at or {}
-    table = Table(title="tracking error (telemetry vs setpoint while following the plan)", header_style="bold")
-    for col in ("id", "name", "samples", "mean m", "max m", "hold end m", "touchdown m"):
+    title = "tracking error (telemetry vs setpoint while following the plan)"
+    if allowance is not None:
+        title += f", against the plan's tracking allowance {allowance:g} m"
+    table = Table(title=title, header_style="bold")
+    for col in ("id", "name", "samples", "mean m", "p99 m", "max m", "hold end m", "touchdown m"):
         table.add_column(col, justify="right")
+
+    def metres(value: float) -> str:
+        past = allowance is not None and value > allowance
+        return f"[bold red]{value:.3f} past[/]" if past else f"{value:.3f}"
+
     for e in errors:
-        table.add_row(str(e.sysid), names.get(e.sysid, ""), str(e.samples), f"{e.mean_m:.3f}", f"{e.max_m:.3f}",
-                      "-" if math.isnan(e.hold_end_m) else f"{e.hold_end_m:.3f}",
+        table.add_row(str(e.sysid), names.get(e.sysid, ""), str(e.samples), f"{e.mean_m:.3f}", metres(e.p99_m),
+                      metres(e.max_m), "-" if math.isnan(e.hold_end_m) else f"{e.hold_end_m:.3f}",
                       f"{landed_at[e.sysid]:.2f}" if e.sysid in landed_at else "-")
     return table
+
+
+def allowance_line(errors: list[TrackingError], names: dict[int, str], allowance: float | None) -> str | None:
+    """One line naming the vehicles whose worst tracking error passed the plan's allowance (None if none did, or
+    the record has no plan): the separation the plan checked did not hold for them."""
+    past = [e for e in errors if allowance is not None and e.max_m > allowance]
+    if not past:
+        return None
+    who = ", ".join(f"{names.get(e.sysid, e.sysid)} {e.max_m:.2f} m (p99 {e.p99_m:.2f})" for e in past)
+    return (f"past the tracking allowance of {allowance:g} m: {who}; the plan kept setpoints apart for "
+            f"{allowance:g} m off track, so raise limits.tracking_allowance or fly slower")
 
 
 def _show_axes(plan: Plan) -> tuple[np.ndarray, np.ndarray, str, str]:
@@ -194,7 +214,11 @@ def replay_report(path: Path, *, out: Path | None, plots: bool, animation: Path 
             console.print(f"  t={e['t']:7.2f}  {e['what']:<14} {who}: {detail}", highlight=False)
     errors = tracking_errors(rec)
     names = {v["sysid"]: v["name"] for v in (rec.plan or {}).get("vehicles", [])}
-    console.print(errors_table(errors, names, touchdowns(rec)))
+    allowance = tracking_allowance(rec)
+    console.print(errors_table(errors, names, touchdowns(rec), allowance))
+    past = allowance_line(errors, names, allowance)
+    if past:
+        console.print(past, style="yellow", highlight=False)
     shown = lights_shown(rec)
     if shown:
         colours = list(dict.fromkeys(c.name for changes in shown.values() for _, c in changes))
