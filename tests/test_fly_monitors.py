@@ -1,12 +1,18 @@
-"""What the watchdog and the landing read from telemetry, without flying: pairs too close, a settled hover."""
+"""What the watchdog and the landing read from telemetry, without flying: pairs too close, a settled hover, a
+vehicle past the tracking allowance."""
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 
+from clipswarm_gcs.fleet.events import FlightSink
 from clipswarm_gcs.fleet.landing import Settling, hover_offset
+from clipswarm_gcs.fleet.options import FlightOptions
 from clipswarm_gcs.fleet.separation import SeparationMonitor
 from clipswarm_gcs.fleet.vehicle import VehicleState
+from clipswarm_gcs.fleet.watchdog import Watchdog
 
 ORIGINS = {1: np.array([0.0, 0.0, 0.0]), 2: np.array([4.0, 0.0, 0.0]), 3: np.array([8.0, 0.0, 0.0])}
 SYSIDS = [1, 2, 3]
@@ -58,3 +64,38 @@ def test_settled_only_after_being_near_and_still_for_the_hold_time():
     assert not rule.update(1, near, 2.0) and not rule.update(1, near, 2.9)
     assert rule.update(1, near, 3.0)
     assert not rule.update(2, hover_offset(state(None, None, hover)), 10.0)  # no telemetry yet
+
+
+class Heard(FlightSink):
+    """What the watchdog tells the flight: events and messages, in order."""
+
+    def __init__(self) -> None:
+        self.events: list[tuple[str, int | None, dict]] = []
+        self.messages: list[str] = []
+
+    def event(self, what: str, sysid: int | None = None, **detail) -> None:
+        self.events.append((what, sysid, detail))
+
+    def message(self, text: str, style: str = "") -> None:
+        self.messages.append(text)
+
+
+def test_past_the_tracking_allowance_is_said_once_per_vehicle_and_is_no_fault():
+    states = {sid: VehicleState(sysid=sid, name=f"drone-{sid}", landed="IN_AIR", mode="OFFBOARD", last_heard=0.0,
+                                ned=(0.0, 0.0, -10.0 - 5.0 * sid), error_m=0.3) for sid in SYSIDS}
+    vehicles = [SimpleNamespace(sysid=sid, state=st) for sid, st in states.items()]
+    heard, faults = Heard(), []
+    dog = Watchdog(vehicles, vehicles, FlightOptions(), heard, faults.append, SeparationMonitor(ORIGINS, 3.0),
+                   lambda: set(SYSIDS), set(), allowance=1.0)
+    dog.following_since = 0.0
+    dog.check(0.1)
+    assert heard.events == [] and faults == []  # 0.3 m off: within the allowance
+    states[2].error_m = 1.4
+    for now in (0.2, 0.3, 0.4):
+        dog.check(now)
+    assert heard.events == [("past_allowance", 2, {"error_m": 1.4, "allowance_m": 1.0})]
+    assert len(heard.messages) == 1 and "drone-2" in heard.messages[0] and "1.40 m" in heard.messages[0]
+    assert faults == []  # below max_deviation: the separation check guards the pair, no fault
+    states[3].error_m = 1.2
+    dog.check(0.5)
+    assert [e[1] for e in heard.events] == [2, 3]

@@ -279,7 +279,7 @@ class FleetManager:
         self._path = path
         self._watchdog = Watchdog(self._ordered(), self._flying, self.options, self.feed, self._faults.report,
                                   SeparationMonitor(path.origins, self.config.limits.min_separation),
-                                  self._stream.following, self._lost)
+                                  self._stream.following, self._lost, self.config.limits.tracking_allowance)
         self._tasks = [asyncio.create_task(self._watch(), name="watchdog"),
                        asyncio.create_task(lights.run(), name="lights")]
         outcome = "completed"

@@ -4,6 +4,9 @@ A link is lost when telemetry stops (not by MAVSDK's heartbeat-based state: hear
 1 Hz, so on a lossy link three in a row go missing far more often than 1.5 s of 30 Hz telemetry);
 a vehicle following the plan is off track when too far from its setpoint, or out of offboard;
 two vehicles, one in the air, are too close below the minimum separation (`separation.py`).
+A vehicle further off its setpoint than the tracking allowance the plan kept room for is no
+fault (the separation check is what guards the pair), but the plan's margin no longer holds
+for it: the first time, a `past_allowance` event says so, into the record and the views.
 The watchdog only reports: the flight sequence and the policy act on its faults.
 """
 
@@ -30,7 +33,7 @@ class Watchdog:
 
     def __init__(self, vehicles: Sequence[Vehicle], flying: Sequence[Vehicle], options: FlightOptions,
                  feed: FlightSink, report: Callable[[FaultEvent], None], separation: SeparationMonitor,
-                 following: Callable[[], set[int]], lost: set[int]) -> None:
+                 following: Callable[[], set[int]], lost: set[int], allowance: float | None = None) -> None:
         self._vehicles = list(vehicles)
         self._flying = {v.sysid for v in flying}
         self._options = options
@@ -41,6 +44,8 @@ class Watchdog:
         self.lost = lost
         self.following_since: float | None = None  # mission time the plan started; None: not following
         self._off_since: dict[int, float] = {}
+        self._allowance = allowance  # m: the tracking allowance the plan kept setpoints apart for
+        self._past_allowance: set[int] = set()  # vehicles already reported past it
 
     def check(self, now: float) -> None:
         """One look at every vehicle and every pair."""
@@ -69,6 +74,12 @@ class Watchdog:
     def _watch_track(self, v: Vehicle, now: float) -> None:
         assert self.following_since is not None
         s, o = v.state, self._options
+        if (self._allowance is not None and s.error_m is not None and s.error_m > self._allowance
+                and v.sysid not in self._past_allowance):
+            self._past_allowance.add(v.sysid)
+            self._feed.event("past_allowance", sysid=v.sysid, error_m=round(s.error_m, 3), allowance_m=self._allowance)
+            self._feed.message(f"{s.name}: {s.error_m:.2f} m off its setpoint, past the {self._allowance:g} m tracking "
+                               "allowance the plan kept room for", "yellow")
         bad = None
         if s.error_m is not None and s.error_m > o.max_deviation_m:
             bad = (Fault.OFF_TRACK, f"{s.error_m:.1f} m from its setpoint (limit {o.max_deviation_m:g} m)")
