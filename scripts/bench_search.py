@@ -12,7 +12,7 @@ score there; the table gives, for each method, the evaluations and seconds it
 needed to first reach it (the paper's own count is where its best last rose)
 and its final score. A run that never reaches it counts as its whole budget
 and is marked. The summary line gives the median and worst of the counts
-over all runs against the issue's goal (median <= 8,000, none above 20,000).
+over all runs against the project's goal (median <= 8,000, none above 20,000).
 A second line takes as every run's target the paper's median final score over
 the prompt's seeds: the seeds of two methods draw unrelated luck, so pairing
 them by number measures each run against one draw of the paper's.

@@ -1,4 +1,4 @@
-"""Lights on the outline (issue 15): what re-placing the robots along the found contour changes, and what
+"""Lights on the outline: what re-placing the robots along the found contour changes, and what
 searching with the lights drawing changes.
 
     python scripts/eval_layout.py                                  # Table 1's settings (~50 min)
@@ -21,7 +21,7 @@ formation, the even layout and the polished even layout; the share of robots on 
 stretch over the even spacing, for the search's formation (on its outline)
 and the polished one (on the outline it draws itself; kept or not; nan where
 it could not be made); which was kept; the steady scores of the found, even
-and polished formations and the drawings the polish scored; and the issue's
+and polished formations and the drawings the polish scored; and the project's
 targets the polished formation misses: every robot on the outline where it
 can hold them at the spacing ("on"), dark stretch <= 1.3 ("dark"), IoU not
 lower than the found formation's by more than the judge's resolution
@@ -64,7 +64,7 @@ def measure(positions: np.ndarray, contour: str, shape: str) -> tuple[float, flo
 
 
 def missed(before: tuple[float, float, float], after: tuple[float, float, float]) -> str:
-    """The issue's targets the re-placed formation misses, or "-" where it meets them all.
+    """The project's targets the re-placed formation misses, or "-" where it meets them all.
 
     Every outline here holds all its robots at the search's spacing (the
     demo diamond's ~160 units hold 13 at its ~11), so "on" asks for all.

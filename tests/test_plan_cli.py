@@ -54,7 +54,7 @@ def test_plan_without_fleet_uses_the_demo_fleet(monkeypatch, capsys, tmp_path, s
 
 
 def bad_inputs(tmp_path, shape):
-    """(name, extra args, expected message part) for every kind of mistake the issue names."""
+    """(name, extra args, expected message part) for every kind of mistake a user makes here."""
     fleet = write_fleet(tmp_path / "ok.yaml")
     small = write_fleet(tmp_path / "small.yaml", count=5)
     zero = write_fleet(tmp_path / "zero.yaml", limits={"max_speed_xy": 0})

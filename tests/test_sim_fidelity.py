@@ -1,7 +1,7 @@
 """The fake flies like PX4 SITL: every shared PX4 setpoint stream, replayed through the fake's model.
 
 tests/data/px4-sitl holds real PX4 SITL (SIH) flights: three shows flown by `fly` and one
-vehicle's response to single moves. The issue's bar per stream is a worst error within 25 % of
+vehicle's response to single moves. The bar per stream is a worst error within 25 % of
 PX4's and error curves at most 0.3 m apart (RMS); `scripts/fidelity.py` prints the table. PX4's
 own hover wander (0.2-1 m off a still setpoint, from SIH's simulated GPS and the estimator)
 is noise the mean model cannot follow, so the RMS bar holds on part of the streams only; the

@@ -1,4 +1,4 @@
-"""Lights on the outline (issue 15): after the search, re-place the robots along the contour it found.
+"""Lights on the outline: after the search, re-place the robots along the contour it found.
 
 CLIP scores a drawing, a contour line with dots, but a show's audience sees
 only the lights: robots inside the outline, or long dark stretches of it, draw
@@ -48,7 +48,7 @@ that keeps a robot: an octagon's 45 degrees, a hexagon's corner that the search 
 ON_OUTLINE = 0.05
 """A robot within this distance (sqrt-area units) of the outline lights it."""
 EVEN_STRETCH = 1.3
-"""The darkest gap (over the even spacing) a corner may leave: the issue's limit. Weaker corners give up
+"""The darkest gap (over the even spacing) a corner may leave: the project's bar for an even layout. Weaker corners give up
 their robot (`_even_ring`) where keeping them all would leave a darker one."""
 CORNER_MERGE = 0.5
 """Corners closer than this share of the even spacing (outline length over robots) keep one robot between

@@ -1,4 +1,4 @@
-"""Polish the even layout with the scorer and keep it or the found formation (issue 15).
+"""Polish the even layout with the scorer and keep it or the found formation.
 
 The search's formation is the one the scorer rated highest of thousands, dots
 inside and uneven gaps included; the same outline lit evenly

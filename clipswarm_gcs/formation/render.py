@@ -1,11 +1,11 @@
-"""draw_formations (Algorithm 1, step 3): formations -> drawings, in batches.
+"""`Drawer` (Algorithm 1, step 3): formations -> drawings, in batches.
 
 A "contour" drawing (the default) is the formation's contour as a black line on
 white with every robot as a black dot, the style the paper shows and the
 bundled scorer is trained on. The contour is the convex hull (the paper) or an
 alpha shape (the follow-up paper, arXiv 2403.13467), which can follow concave
 outlines such as a star. A "lights" drawing is what a show's audience sees:
-the dots alone, each with a soft glow, and no line (issue 15). It keeps the
+the dots alone, each with a soft glow, and no line. It keeps the
 scorers' polarity, dark on white (the negative of a night photograph): the
 `Scorer` protocol, the bundled model's training drawings and the IoU scorer's
 flood fill all read dark ink on a white ground, and a black sky would be ink to
