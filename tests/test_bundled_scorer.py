@@ -14,7 +14,7 @@ from safetensors.torch import load_file
 
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers import PRECISIONS, Scorer, openclip
-from clipswarm_gcs.formation.scorers.bundled import (CONFIG_PATH, RIVALS, SCORER_ID, WARM_SHAPES, WEIGHTS_PATH,
+from clipswarm_gcs.formation.scorers.bundled import (CONFIG_PATH, RIVALS, SCORER_ID, UNK, WARM_SHAPES, WEIGHTS_PATH,
                                                      build_model, load_bundled, read_config, read_outlines,
                                                      scorer_from)
 from clipswarm_gcs.formation.scorers.openclip import ClipScorer
@@ -97,6 +97,10 @@ def test_prompt_vocabulary_check(scorer):
     assert v.named_in("a five-pointed star please") == "star"
     assert v.named_in("draw one star") == "star"  # "one" is no shape
     assert v.named_in("a kitty") == v.named_in("a cat") == "cat"  # an alias reaches its shape
+    assert v.named_in("two cats") == "cat" and v.named_in("three butterflies") == v.named_in("a butterfly")  # plurals
+    assert v.named_in("a bus") == "bus" and v.named_in("the boxes") == v.named_in("a box")
+    tok = scorer.tokenizer
+    assert tok.encode("two cats") == tok.encode("two cat") and tok.encode("cats")[1] != tok.stoi[UNK]
     assert v.named_in("the letter K") == "letter K" and v.named_in("the number 7") == "number 7"
     assert scorer.knows("A Diamond") and not scorer.knows("a zyzzyva")
     assert scorer.out_of_vocabulary_note("a diamond") is None

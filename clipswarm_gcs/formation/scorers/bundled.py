@@ -22,6 +22,7 @@ import json
 import logging
 from importlib.resources import files
 from pathlib import Path
+from collections.abc import Container
 from typing import Any
 
 import numpy as np
@@ -57,6 +58,17 @@ def prompt_words(text: str) -> list[str]:
     return [part for w in words(text) for part in w.split("-") if part]
 
 
+def singular(word: str, known: Container[str]) -> str:
+    """A plural the model never read as the singular it knows ("cats" -> "cat", "butterflies" ->
+    "butterfly", "boxes" -> "box"); a word it knows, or whose singular it does not, as it is. The
+    library names things in the singular, and people ask for "two cats"."""
+    if word in known or len(word) < 4 or not word.endswith("s"):
+        return word
+    stems = [word[:-3] + "y"] if word.endswith("ies") else []
+    stems += [word[:-2]] if word.endswith("es") else []
+    return next((stem for stem in [*stems, word[:-1]] if stem in known), word)
+
+
 class WordTokenizer:
     """Captions -> (n, context) LongTensor of word ids, the shape open_clip tokenizers return.
 
@@ -75,7 +87,8 @@ class WordTokenizer:
         return len(self.itos)
 
     def encode(self, text: str) -> list[int]:
-        ids = [self.stoi.get(w, self.stoi[UNK]) for w in prompt_words(text)][: self.context_length - 2]
+        ids = [self.stoi.get(singular(w, self.stoi), self.stoi[UNK]) for w in prompt_words(text)]
+        ids = ids[: self.context_length - 2]
         return [self.stoi[SOT], *ids, self.stoi[EOT]]
 
     def __call__(self, texts: str | list[str], context_length: int | None = None) -> torch.Tensor:
@@ -106,13 +119,14 @@ class ShapeVocabulary:
         for k, ph in enumerate(self.phrases):
             for p in ph:
                 self._lookup.setdefault(tuple(prompt_words(p)), k)  # the trainer gives each phrase one class
+        self._words = {w for key in self._lookup for w in key}
 
     def __len__(self) -> int:
         return len(self.names)
 
     def find(self, prompt: str) -> tuple[int | None, int, int]:
         """(shape index, start, end): the shape the prompt names and at which of its words, or (None, 0, 0)."""
-        w = prompt_words(prompt)
+        w = [singular(word, self._words) for word in prompt_words(prompt)]
         for n in range(min(LONGEST_PHRASE, len(w)), 0, -1):
             for i in range(len(w) - n + 1):
                 k = self._lookup.get(tuple(w[i:i + n]))
