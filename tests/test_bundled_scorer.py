@@ -148,7 +148,11 @@ def test_unknown_prompt_still_scores_and_says_so_once(scorer, caplog):
     images = Drawer(scorer.image_size).draw(np.random.default_rng(2).uniform(0, 100, (2, 20, 2))).images
     with caplog.at_level(logging.WARNING):
         scorer.set_prompt("a zyzzyva")
+        scorer.set_prompt("a zyzzyva")  # the polish and the colour set the search's prompt again
     assert len(caplog.records) == 1 and "--clip" in caplog.records[0].getMessage()
+    with caplog.at_level(logging.WARNING):
+        scorer.set_prompt("a quokka")
+    assert len(caplog.records) == 2 and "'a quokka'" in caplog.records[1].getMessage()
     assert np.isfinite(scorer.score(images)).all()
 
 

@@ -197,6 +197,7 @@ class BundledScorer(ClipScorer):
         self.vocabulary = vocabulary
         self._shapes = self.encode_texts([f"a {n}" for n in vocabulary.names])
         """Every shape's caption embedded once: the prompt's nearest rivals are looked up here."""
+        self._noted: set[str] = set()  # prompts already said to be out of the vocabulary
 
     def knows(self, prompt: str) -> bool:
         """True when the prompt names a shape the model was trained on."""
@@ -249,7 +250,8 @@ class BundledScorer(ClipScorer):
     def set_prompt(self, text: str) -> None:
         embedded = self.encode_texts([text])[0]  # once: for the note, the rivals and the score
         note = self._note(text, embedded)
-        if note:
+        if note and text not in self._noted:  # the search, the polish and the colour each set the prompt
+            self._noted.add(text)
             log.warning(note)
         self._texts = torch.cat([embedded[None], self.encode_texts(self._rivals(text, embedded))])
         self._text = self._texts[0]
