@@ -18,7 +18,7 @@ from typing import Optional
 import typer
 
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.sitl_layout import DEFAULT_GRID_SPACING
+from clipswarm_gcs.sitl.layout import DEFAULT_GRID_SPACING
 from clipswarm_gcs.view import DEFAULT_HOST, DEFAULT_PORT
 
 cli = typer.Typer(
@@ -154,9 +154,9 @@ def sitl_fake(
     from rich.console import Console
     from rich.table import Table
 
-    from clipswarm_gcs.sim.faults import fault_assignments
-    from clipswarm_gcs.sim.fleet import FakeFleet, serve, sitl_specs
-    from clipswarm_gcs.sim.params import param_assignments
+    from clipswarm_gcs.sitl.fake.faults import fault_assignments
+    from clipswarm_gcs.sitl.fake.fleet import FakeFleet, serve, sitl_specs
+    from clipswarm_gcs.sitl.fake.params import param_assignments
 
     address = _view_address(view_host, view_port)
     try:
@@ -208,8 +208,8 @@ def sitl_px4(
 ) -> None:
     """Start one PX4 SITL SIH instance per vehicle of FLEET at its home and print where each talks;
     Ctrl-C stops them (by their PIDs)."""
-    from clipswarm_gcs.fleet.px4_sitl import Px4Fleet, Px4Instance, instance_folder, px4_fleet, serve
-    from clipswarm_gcs.fleet_file import load_fleet
+    from clipswarm_gcs.pipeline import load_fleet
+    from clipswarm_gcs.sitl.px4_fleet import Px4Fleet, Px4Instance, instance_folder, px4_fleet, serve
 
     px4 = px4_fleet(load_fleet(fleet), build, given_as=f"--build or sitl.build in {fleet}")
     folder = workdir.resolve() if workdir else px4.build
@@ -261,15 +261,20 @@ def plan(
     """Turn formations into a checked flight plan for the fleet (dry run: nothing flies)."""
     from rich.console import Console
 
-    from clipswarm_gcs.fleet_file import FleetConfig, load_fleet
     from clipswarm_gcs.formation.types import Formation
+    from clipswarm_gcs.pipeline import load_fleet
     from clipswarm_gcs.planning.export import safety_table, violations_text, write_outputs
     from clipswarm_gcs.planning.planner import PlanOptions, plan_show
 
     if bool(prompts) == bool(formation):
         raise UserError("give either prompts or --formation files (not both)")
     options = PlanOptions(assignment=assignment, repair=repair)
-    config = load_fleet(fleet) if fleet else FleetConfig.demo()
+    if fleet:
+        config = load_fleet(fleet)
+    else:
+        from clipswarm_gcs.sitl.section import demo_fleet
+
+        config = demo_fleet()
     if formation:
         shapes = [Formation.load(p) for p in formation]
     else:

@@ -8,8 +8,7 @@ One YAML file (schema below, validated by pydantic) describes a whole show:
     vehicles:                       # or leave out and give `sitl.count`: a ground grid is made
       - {name: drone-1, url: "udpin://127.0.0.1:14540", sysid: 1, home: {east: 0, north: 0}}
       - {url: "udpin://127.0.0.1:14541", sysid: 2, home: {lat: 47.39776, lon: 8.54566}}
-    sitl: {kind: fake, count: 8, port_base: 14540, single_port: false, seed: 0, faults: {}}
-                                    # or {kind: px4, build: PX4-Autopilot/build/px4_sitl_default}
+    sitl: {kind: fake, count: 8, ...} # simulated vehicles to start: the SITL wing's own section
     show: {origin: {lat: 47.397742, lon: 8.545594, alt: 488}, heading: 0, plane: vertical,
            center: [0, 0], altitude: 25, size: 30, hold: 10}
     limits: {min_separation: 3, max_speed_xy: 10, max_speed_up: 2, ...}
@@ -18,30 +17,32 @@ Frames (see `clipswarm_gcs.frames`): homes and the show centre are in the show f
 ENU metres at the show origin; a geodetic home needs `show.origin`. A vehicle's home is where
 it boots: the origin of its PX4 local NED frame. Mistakes raise `UserError` naming the file
 and the field.
+
+The `sitl:` section (simulated vehicles that `fly` starts, and the vehicles laid out for them
+when the file lists none) belongs to the SITL wing (the package `sitl`): this schema keeps it as
+the mapping it was given and never reads it, so that planning and flying real vehicles load
+nothing of the simulator. The pipeline hands files with that section to the wing.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from collections.abc import Mapping, Sequence
+from typing import Any, Literal
+from urllib.parse import urlsplit
 
 import numpy as np
-from pydantic import (BaseModel, ConfigDict, Discriminator, Field, NonNegativeFloat, PositiveFloat, Tag,
-                      ValidationError, model_validator)
+from pydantic import BaseModel, ConfigDict, Field, NonNegativeFloat, PositiveFloat, ValidationError, model_validator
 
 from clipswarm_gcs import px4
 from clipswarm_gcs.documents import load_document
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.frames import enu_to_geodetic, geodetic_to_enu
+from clipswarm_gcs.frames import GeoPoint, enu_to_geodetic, geodetic_to_enu
 from clipswarm_gcs.polygon import points_in_polygon
-from clipswarm_gcs.sim.faults import Faults
-from clipswarm_gcs.sim.geo import GeoPoint
-from clipswarm_gcs.sitl_layout import DEFAULT_GRID_SPACING, sitl_layout
 
 FORMAT_VERSION = 1
 MAX_SYSID = 255
 URL_SCHEMES = ("udpin://", "udpout://", "tcpin://", "tcpout://", "serial://")
-DEMO_FLEET_SIZE = 8
 TRACKING_ALLOWANCE_M = 1.0
 """Default of `limits.tracking_allowance`: how far (m) a vehicle may be off its setpoint."""
 
@@ -92,43 +93,6 @@ class Vehicle(_Model):
         if not self.name:
             self.name = f"drone-{self.sysid}"
         return self
-
-
-class FakeSitl(_Model):
-    """A fake fleet (`clipswarm_gcs.sim`) to start before flying. `faults`: per vehicle (sysid or name,
-    `"*"` for all) the fake autopilot's `Faults` (e.g. `{3: {link_lost_at: 12}, drone-2: {refuse_arming: true}}`);
-    `params`: PX4 parameters every fake vehicle boots with (e.g. `{MPC_TKO_SPEED: 3}`)."""
-
-    kind: Literal["fake"] = "fake"
-    count: int = Field(ge=1, le=5000)
-    port_base: int = Field(default=px4.API_PORT_BASE, ge=1024, le=60000)
-    single_port: bool = False
-    seed: int = 0
-    spacing: PositiveFloat = DEFAULT_GRID_SPACING
-    faults: dict[int | str, Faults] = Field(default_factory=dict)
-    params: dict[str, float] = Field(default_factory=dict)
-
-
-class Px4Sitl(_Model):
-    """PX4 SITL SIH instances to start before flying, one per listed vehicle: vehicle i is instance i,
-    so it needs PX4's sysid and port for i. `build`: PX4's build folder (`make px4_sitl_default` in
-    PX4-Autopilot makes build/px4_sitl_default, which runs SIH), relative to the fleet file; if left
-    out, the environment variable CLIPSWARM_PX4_BUILD names it. `params`: PX4 parameters every
-    instance boots with."""
-
-    kind: Literal["px4"]
-    build: Path | None = None
-    params: dict[str, float] = Field(default_factory=dict)
-
-
-def _sitl_kind(value: Any) -> str:
-    """The `sitl:` section's kind; `fake` when the file leaves it out."""
-    return value.get("kind", "fake") if isinstance(value, dict) else getattr(value, "kind", None)
-
-
-SitlConfig = Annotated[Annotated[FakeSitl, Tag("fake")] | Annotated[Px4Sitl, Tag("px4")],
-                       Discriminator(_sitl_kind)]
-"""The `sitl:` section: a simulated fleet that `fly` starts before and stops after the flight."""
 
 
 class ShowGeometry(_Model):
@@ -225,11 +189,12 @@ class Airframe(_Model):
 
 
 class FleetConfig(_Model):
-    """A validated fleet/show file. `vehicles` is always filled (generated from `sitl` if omitted)."""
+    """A validated fleet/show file. `vehicles` is always filled (the SITL wing lays them out for a
+    `sitl:` section that has none listed); `sitl` is that section, unread here."""
 
     version: Literal[1] = FORMAT_VERSION
     vehicles: list[Vehicle] = Field(default_factory=list)
-    sitl: SitlConfig | None = None
+    sitl: dict[str, Any] | None = None
     show: ShowGeometry = ShowGeometry()
     limits: Limits = Limits()
     airframe: Airframe = Airframe()
@@ -237,13 +202,7 @@ class FleetConfig(_Model):
     @model_validator(mode="after")
     def _check(self) -> "FleetConfig":
         if not self.vehicles:
-            if not isinstance(self.sitl, FakeSitl):
-                raise ValueError("no vehicles: list them under `vehicles` (for `sitl: {kind: px4}`: vehicle i "
-                                 "is PX4 SITL instance i), or give `sitl: {count: N}` for a fake fleet")
-            self.vehicles = grid_vehicles(self.sitl.count, spacing=self.sitl.spacing,
-                                          port_base=self.sitl.port_base, single_port=self.sitl.single_port)
-        elif isinstance(self.sitl, FakeSitl) and self.sitl.count != len(self.vehicles):
-            raise ValueError(f"sitl.count is {self.sitl.count} but {len(self.vehicles)} vehicles are listed")
+            raise ValueError("no vehicles: list them under `vehicles`, or give `sitl: {count: N}` for a fake fleet")
         for what, values in (("url and sysid", [(v.url, v.sysid) for v in self.vehicles]),
                              ("name", [v.name for v in self.vehicles])):
             seen: set = set()
@@ -303,34 +262,15 @@ class FleetConfig(_Model):
         try:
             return cls.model_validate(data)
         except ValidationError as err:
-            raise UserError(f"{source}: " + "; ".join(_describe(e) for e in err.errors())) from None
-
-    @classmethod
-    def demo(cls) -> "FleetConfig":
-        """The built-in fleet for demos and `plan` without --fleet: what sitl/fleet-fake.yaml holds
-        (8 fake vehicles on a 7.5 m grid, the show frame anchored at PX4 SITL's default home)."""
-        origin = {"lat": px4.SITL_HOME_LAT_DEG, "lon": px4.SITL_HOME_LON_DEG, "alt": px4.SITL_HOME_ALT_M}
-        return cls.grid(DEMO_FLEET_SIZE, show={"origin": origin}, limits=dict(TRACKED_LIMITS))
-
-    @classmethod
-    def grid(cls, count: int, **sections: Any) -> "FleetConfig":
-        """A fake SITL fleet of `count` vehicles on a ground grid (PX4 SITL ports and sysids)."""
-        return cls.from_dict({"sitl": {"kind": "fake", "count": count}, **sections}, source="generated fleet")
+            raise UserError(f"{source}: " + "; ".join(describe_error(e) for e in err.errors())) from None
 
 
-def _describe(error: dict[str, Any]) -> str:
-    loc = list(error["loc"])
-    if loc[:1] == ["sitl"] and loc[1:2] in (["fake"], ["px4"]):
-        del loc[1]  # the kind pydantic chose, not a field of the file
+def describe_error(error: Mapping[str, Any], loc: Sequence[str | int] | None = None) -> str:
+    """One pydantic error as `field.path: what is wrong`; `loc` replaces the error's own path."""
+    where = ".".join(str(p) for p in (error["loc"] if loc is None else loc)) or "(top level)"
     msg = error["msg"].removeprefix("Value error, ")
     if error["type"] in ("extra_forbidden", "unexpected_keyword_argument"):  # the latter: GeoPoint, a dataclass
         msg = "unknown field (check its spelling)"
-    elif error["type"] == "union_tag_invalid":
-        loc.append("kind")
-        msg = f"{error['ctx']['tag']!r} is none of {error['ctx']['expected_tags']}"
-    elif error["type"] == "union_tag_not_found":
-        msg = "must be a mapping such as {kind: fake, count: 8} or {kind: px4, build: PATH}"
-    where = ".".join(str(p) for p in loc) or "(top level)"
     return f"{where}: {msg}"
 
 
@@ -348,35 +288,23 @@ def _check_home_spacing(vehicles: list[Vehicle], homes: np.ndarray, limits: Limi
                          f"closer than {limits.describe_separation()}; spread them out")
 
 
-def grid_vehicles(count: int, *, spacing: float = DEFAULT_GRID_SPACING, port_base: int = px4.API_PORT_BASE,
-                  single_port: bool = False, host: str = "127.0.0.1") -> list[Vehicle]:
-    """`count` vehicles laid out as `sitl fake` lays out its own (`sitl_layout`): numbered like PX4
-    SITL instances 0..count-1, sysid i+1 on PX4's API port for instance i (shifted to `port_base`),
-    or all on `port_base` when `single_port` (told apart by sysid), homes on a centred grid.
-    MAVLink has 255 system ids: beyond them (large fleets for planning only) vehicle i gets
-    port_base + i and sysid i % 255 + 1."""
-    if single_port and count > MAX_SYSID:
-        raise UserError(f"one port tells at most {MAX_SYSID} vehicles apart (by sysid); "
-                        f"{count} need single_port: false")
-    out = []
-    for s in sitl_layout(count, spacing, port_base=port_base, single_port=single_port):
-        port, sysid = s.port, s.sysid
-        if s.instance >= MAX_SYSID:
-            port, sysid = port_base + s.instance, s.instance % MAX_SYSID + 1
-        out.append(Vehicle(name=f"drone-{s.instance + 1}", url=f"udpin://{host}:{port}", sysid=sysid,
-                           home=Home(east=round(s.east, 3), north=round(s.north, 3))))
-    return out
+def url_port(url: str) -> int:
+    """The UDP/TCP port of a MAVSDK connection URL."""
+    try:
+        port = urlsplit(url).port
+    except ValueError:
+        port = None
+    if port is None:
+        raise UserError(f"connection URL {url!r} has no port; write it like udpin://127.0.0.1:14540")
+    return port
 
 
-def load_fleet(path: str | Path) -> FleetConfig:
-    """Read and validate a fleet/show YAML file."""
+def fleet_document(path: str | Path) -> dict[str, Any]:
+    """A fleet/show YAML file's mapping, not yet validated (`FleetConfig.from_dict` does that)."""
 
-    def parse(data: Any) -> FleetConfig:
+    def mapping(data: Any) -> dict[str, Any]:
         if not isinstance(data, dict):
             raise UserError(f"fleet file {path} must be a YAML mapping with `vehicles`, `show`, `limits`")
-        config = FleetConfig.from_dict(data, source=str(path))
-        if isinstance(config.sitl, Px4Sitl) and config.sitl.build is not None:
-            config.sitl.build = Path(path).parent / config.sitl.build.expanduser()
-        return config
+        return data
 
-    return load_document(path, "fleet file", "see sitl/fleet-fake.yaml for an example", parse, syntax="YAML")
+    return load_document(path, "fleet file", "see sitl/fleet-fake.yaml for an example", mapping, syntax="YAML")

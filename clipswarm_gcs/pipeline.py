@@ -16,27 +16,28 @@ import contextlib
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from rich.console import Console
 from rich.table import Table
 
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.fleet_file import FleetConfig, Home, Px4Sitl, load_fleet
+from clipswarm_gcs.fleet_file import FleetConfig, Home, fleet_document
 from clipswarm_gcs.fleet.display import FleetDisplay
 from clipswarm_gcs.fleet.events import FlightFeed
 from clipswarm_gcs.fleet.manager import FleetManager, FlightInterrupted, FlightOptions, FlightReport, check_flyable
 from clipswarm_gcs.fleet.preflight import PreflightCheck, StartState
-from clipswarm_gcs.fleet.px4_sitl import Px4Fleet, px4_fleet
-from clipswarm_gcs.fleet.sitl import fake_fleet
 from clipswarm_gcs.fleet.stream import PlanPath
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.mission.record import RECORD_NAME, MissionRecord, MissionWriter, new_mission_dir
 from clipswarm_gcs.mission.replay import TrackingError, errors_table, touchdowns, tracking_errors
 from clipswarm_gcs.planning.export import write_outputs
 from clipswarm_gcs.planning.types import Plan
-from clipswarm_gcs.sim.fleet import FakeFleet
+
+if TYPE_CHECKING:
+    from clipswarm_gcs.sitl.fake.fleet import FakeFleet
+    from clipswarm_gcs.sitl.px4_fleet import Px4Fleet
 
 EXIT_OK, EXIT_ABORTED, EXIT_INTERRUPTED = 0, 3, 130
 ViewAt = tuple[str, int]
@@ -56,12 +57,25 @@ class MissionResult:
     touchdowns: dict[int, float] = field(default_factory=dict)  # sysid -> metres from home
 
 
+def load_fleet(path: str | Path) -> FleetConfig:
+    """Read and validate a fleet/show YAML file. One that asks for simulated vehicles (a `sitl:`
+    section) is read by the SITL wing, which owns that section and lays out their vehicles."""
+    data = fleet_document(path)
+    if data.get("sitl") is None:
+        return FleetConfig.from_dict(data, source=str(path))
+    from clipswarm_gcs.sitl.section import sitl_fleet_config
+
+    return sitl_fleet_config(data, path)
+
+
 def read_fleet(path: Path | None) -> tuple[FleetConfig, str]:
     """The fleet file and its text (None: the built-in fake fleet, as sitl/fleet-fake.yaml holds)."""
     if path is None:
         import yaml
 
-        config = FleetConfig.demo()
+        from clipswarm_gcs.sitl.section import demo_fleet
+
+        config = demo_fleet()
         text = yaml.safe_dump(config.to_dict(), sort_keys=False)
     else:
         config, text = load_fleet(path), path.read_text()
@@ -108,9 +122,9 @@ def simulated_fleet(config: FleetConfig) -> FakeFleet | Px4Fleet | None:
     """The fleet the file's `sitl:` section asks for, checked (faults, build, sysids, ports), not started."""
     if config.sitl is None:
         return None
-    if isinstance(config.sitl, Px4Sitl):
-        return px4_fleet(config)
-    return fake_fleet(config)
+    from clipswarm_gcs.sitl.launch import sitl_fleet
+
+    return sitl_fleet(config)
 
 
 @contextlib.contextmanager
@@ -119,16 +133,19 @@ def simulated_fleet_for(config: FleetConfig, mission_dir: Path, console: Console
     and log in `mission_dir/px4/instance_<i>`."""
     fleet = simulated_fleet(config)
     with contextlib.ExitStack() as running:
-        if isinstance(fleet, Px4Fleet):
-            running.enter_context(fleet.running(mission_dir / PX4_DIR))
-            console.print(f"PX4 SITL: {len(fleet.instances)} instances started (pids "
-                          f"{', '.join(map(str, fleet.pids))}), logs in {mission_dir / PX4_DIR}", style="dim")
-        elif fleet is not None:
-            try:
-                running.enter_context(fleet)
-            except OSError as err:
-                raise UserError(f"cannot start the fake fleet: {err}") from None
-            console.print(f"fake fleet: {len(config.vehicles)} vehicles started (sitl: fake)", style="dim")
+        if fleet is not None:
+            from clipswarm_gcs.sitl.px4_fleet import Px4Fleet
+
+            if isinstance(fleet, Px4Fleet):
+                running.enter_context(fleet.running(mission_dir / PX4_DIR))
+                console.print(f"PX4 SITL: {len(fleet.instances)} instances started (pids "
+                              f"{', '.join(map(str, fleet.pids))}), logs in {mission_dir / PX4_DIR}", style="dim")
+            else:
+                try:
+                    running.enter_context(fleet)
+                except OSError as err:
+                    raise UserError(f"cannot start the fake fleet: {err}") from None
+                console.print(f"fake fleet: {len(config.vehicles)} vehicles started (sitl: fake)", style="dim")
         yield
 
 

@@ -1,7 +1,7 @@
 """PX4's own conventions, in one place: both sides of the radio link import them.
 
 The ground station decodes heartbeats and picks ports with these; the fake
-autopilot (`clipswarm_gcs.sim`) behaves by them. Everything here is a fact
+autopilot (`clipswarm_gcs.sitl.fake`) behaves by them. Everything here is a fact
 about PX4 (SITL port layout, custom-mode encoding, parameter names and their
 defaults, telemetry rates of the onboard link), not a choice of this project,
 so a change of PX4 version is a change of this file only.

@@ -44,8 +44,9 @@ from rich.table import Table
 from clipswarm_gcs.fleet_file import FleetConfig
 from clipswarm_gcs.fleet.manager import FlightOptions
 from clipswarm_gcs.formation.types import Formation
-from clipswarm_gcs.pipeline import plan_for, run_flight
 from clipswarm_gcs.mission.record import MissionRecord, new_mission_dir
+from clipswarm_gcs.pipeline import load_fleet, plan_for, run_flight
+from clipswarm_gcs.sitl.section import sitl_fleet_config
 
 FAST_PX4 = {"MPC_TKO_SPEED": 3.0, "MPC_Z_VEL_MAX_DN": 3.0, "MPC_LAND_SPEED": 2.0, "MPC_LAND_ALT2": 2.0,
             "COM_DISARM_LAND": 1.0}
@@ -54,9 +55,8 @@ ORIGIN = {"lat": 47.397742, "lon": 8.545594, "alt": 488.0}
 
 def serve(fleet_file: str) -> None:
     """Child process: run the fake fleet of a fleet file until SIGTERM."""
-    from clipswarm_gcs.fleet_file import load_fleet
-    from clipswarm_gcs.fleet.sitl import fake_fleet
-    from clipswarm_gcs.sim import serve as serve_fleet
+    from clipswarm_gcs.sitl.fake.fleet import serve as serve_fleet
+    from clipswarm_gcs.sitl.launch import fake_fleet
 
     serve_fleet(fake_fleet(load_fleet(fleet_file)), lambda _: print("ready", flush=True))
 
@@ -91,7 +91,7 @@ def fleet_files(n: int, hold: float, folder: Path) -> tuple[Path, Path]:
                      "size": size, "hold": hold, "layer_spacing": 4},
             "limits": {"min_separation": 3, "tracking_allowance": 0.0, "max_speed_xy": 5, "max_speed_up": 3,
                        "max_speed_down": 3, "max_acceleration": 3, "max_altitude": 120}}  # a 3.5 m grid: no allowance
-    config = FleetConfig.from_dict(data)
+    config = sitl_fleet_config(data)
     with_sitl = folder / "fleet-fake.yaml"
     with_sitl.write_text(yaml.safe_dump(data, sort_keys=False))
     gcs = config.to_dict()

@@ -20,6 +20,7 @@ from rich.table import Table
 from clipswarm_gcs.fleet_file import FleetConfig
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.planning.planner import plan_show
+from clipswarm_gcs.sitl.section import sitl_fleet_config
 
 
 def case(n: int, plane: str) -> tuple[FleetConfig, Formation]:
@@ -30,8 +31,8 @@ def case(n: int, plane: str) -> tuple[FleetConfig, Formation]:
     size = 4.0 * side
     show = {"plane": plane, "size": size, "altitude": size / 2 + 10 if plane == "vertical" else 30.0}
     # The README's setup: homes 5 m apart, the 3 m minimum alone checked (no tracking allowance).
-    fleet = FleetConfig.from_dict({"sitl": {"kind": "fake", "count": n, "spacing": 5.0}, "show": show,
-                                   "limits": {"tracking_allowance": 0.0}})
+    fleet = sitl_fleet_config({"sitl": {"kind": "fake", "count": n, "spacing": 5.0}, "show": show,
+                               "limits": {"tracking_allowance": 0.0}})
     return fleet, Formation(positions=canvas, prompt="a grid", score=0.0)
 
 

@@ -34,7 +34,7 @@ SETPOINT_HZ = 20.0
 
 def run_fleet(gcs_ports: list[int], conn) -> None:
     """Child process: fly the fleet until told to stop, then report what it cost."""
-    from clipswarm_gcs.sim import FakeFleet, VehicleSpec
+    from clipswarm_gcs.sitl.fake.fleet import FakeFleet, VehicleSpec
 
     specs = [VehicleSpec(sysid=i + 1, gcs_port=port, home_offset_m=(3.0 * (i // 20), 3.0 * (i % 20)),
                          params={"COM_DISARM_PRFLT": 600.0}) for i, port in enumerate(gcs_ports)]

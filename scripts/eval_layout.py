@@ -41,7 +41,6 @@ import numpy as np
 import torch
 
 from eval_formations import PROMPTS
-from clipswarm_gcs.fleet_file import FleetConfig
 from clipswarm_gcs.formation.layout import (EVEN_STRETCH, IOU_RESOLUTION, formation_outline, largest_dark_stretch,
                                             on_outline_share, search_spacing, true_shape_iou)
 from clipswarm_gcs.formation.params import SearchParams
@@ -51,9 +50,10 @@ from clipswarm_gcs.formation.scorers.bundled import load_bundled
 from clipswarm_gcs.formation.search import search
 from clipswarm_gcs.formation.shapes import shape_named_in
 from clipswarm_gcs.planning.geometry import required_spacing
+from clipswarm_gcs.sitl.section import demo_fleet
 
 DEMO_ROBOTS = 8
-"""The demo fleet's vehicles (`FleetConfig.demo()`), the robots of `make demo`'s "a diamond"."""
+"""The demo fleet's vehicles (`sitl.section.demo_fleet()`), the robots of `make demo`'s "a diamond"."""
 NAN3 = (float("nan"),) * 3
 
 
@@ -110,7 +110,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
 
     scorer = load_bundled(args.precision, "cpu")
-    demo = FleetConfig.demo()
+    demo = demo_fleet()
     runs = [(prompt, contour, args.robots, 0.0) for prompt, contour in PROMPTS]
     runs.append(("a diamond", "hull", DEMO_ROBOTS, required_spacing(demo.show, demo.limits)))
     rows = []

@@ -5,7 +5,7 @@
 Prints, per vehicle of each mission record and per run of response.jsonl, PX4's worst tracking
 error and, for the fake's mean model and for the fake wandering as PX4 SITL does (expected error
 over `--seeds` seeded runs), the fake's worst, the ratio and the RMS difference of the two error
-curves (Markdown, as in the README). The airframe options override `sim.dynamics.Airframe`.
+curves (Markdown, as in the README). The airframe options override `sitl.fake.dynamics.Airframe`.
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import argparse
 from dataclasses import fields
 from pathlib import Path
 
-from clipswarm_gcs.fidelity import RMS_TOLERANCE_M, WORST_TOLERANCE, Comparison, compare, fidelity_table, shared_streams
-from clipswarm_gcs.sim.dynamics import Airframe
+from clipswarm_gcs.sitl.fake.dynamics import Airframe
+from clipswarm_gcs.sitl.fidelity import RMS_TOLERANCE_M, WORST_TOLERANCE, Comparison, compare, fidelity_table, shared_streams
 
 DATA = Path(__file__).resolve().parent.parent / "tests" / "data" / "px4-sitl"
 

@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from clipswarm_gcs.fidelity import fly_stream, plan_streams
-from clipswarm_gcs.fleet_file import load_fleet
 from clipswarm_gcs.formation.types import Formation
+from clipswarm_gcs.pipeline import load_fleet
 from clipswarm_gcs.planning.planner import plan_show
+from clipswarm_gcs.sitl.fidelity import fly_stream, plan_streams
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -1,5 +1,5 @@
-# Fleet/show file for the fake PX4 fleet (clipswarm_gcs.sim): 8 vehicles, the demo default.
-# `clipswarm-gcs plan` without --fleet uses exactly this (FleetConfig.demo(); a test keeps them equal).
+# Fleet/show file for the fake PX4 fleet (clipswarm_gcs.sitl.fake): 8 vehicles, the demo default.
+# `clipswarm-gcs plan` without --fleet uses exactly this (sitl.section.demo_fleet(); a test keeps them equal).
 #
 # Frames: the show frame is ENU metres at show.origin (x east, y north, z up). A home is where the
 # vehicle boots and lands: the origin of its PX4 local NED frame (x north, y east, z down).

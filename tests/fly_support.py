@@ -17,7 +17,7 @@ import yaml
 from clipswarm_gcs.colour import SHOW_WHITE, Colour
 from clipswarm_gcs.mission.record import MissionRecord
 from clipswarm_gcs.mission.replay import closest_flown
-from clipswarm_gcs.sim import free_udp_ports
+from clipswarm_gcs.sitl.fake.fleet import free_udp_ports
 
 ORIGIN = {"lat": 47.397742, "lon": 8.545594, "alt": 488.0}
 FAST_PX4 = {"MPC_TKO_SPEED": 3.0, "MPC_Z_VEL_MAX_DN": 3.0, "MPC_LAND_SPEED": 2.0, "MPC_LAND_ALT2": 2.0,

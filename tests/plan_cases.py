@@ -6,6 +6,7 @@ import numpy as np
 
 from clipswarm_gcs.fleet_file import FleetConfig
 from clipswarm_gcs.formation.types import Formation
+from clipswarm_gcs.sitl.section import grid_fleet
 
 CORNERS = np.array([(50, 90), (90, 50), (50, 10), (10, 50), (50, 90)], float)
 
@@ -28,4 +29,4 @@ def jittered_grid(m: int, seed: int = 0) -> Formation:
 
 
 def fleet(count: int, **show) -> FleetConfig:
-    return FleetConfig.grid(count, show=show) if show else FleetConfig.grid(count)
+    return grid_fleet(count, show=show) if show else grid_fleet(count)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import yaml
 from fly_support import diamond_file, run_cli, write_fleet
 
+from clipswarm_gcs.frames import GeoPoint
 from clipswarm_gcs.mission.record import MissionRecord
-from clipswarm_gcs.sim import FakeFleet, VehicleSpec
-from clipswarm_gcs.sim.geo import GeoPoint
+from clipswarm_gcs.sitl.fake.fleet import FakeFleet, VehicleSpec
 
 
 def _edit(path, change):

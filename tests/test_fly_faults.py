@@ -16,9 +16,9 @@ from fly_support import FAST_PX4, ORIGIN, diamond_file, ever, last_value, min_se
     run_cli, run_cli_and_signal, write_fleet
 
 from clipswarm_gcs.formation.types import Formation
+from clipswarm_gcs.frames import GeoPoint
 from clipswarm_gcs.mission.replay import closest_flown, tracking_errors
-from clipswarm_gcs.sim import FakeFleet, VehicleSpec
-from clipswarm_gcs.sim.geo import GeoPoint
+from clipswarm_gcs.sitl.fake.fleet import FakeFleet, VehicleSpec
 
 SYSIDS = [1, 2, 3, 4, 5]
 

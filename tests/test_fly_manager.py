@@ -11,7 +11,7 @@ import pytest
 
 from clipswarm_gcs.fleet.events import FlightFeed
 from clipswarm_gcs.fleet.manager import FleetManager
-from clipswarm_gcs.fleet_file import FleetConfig
+from clipswarm_gcs.sitl.section import demo_fleet
 
 
 @pytest.mark.parametrize("loop_had_one", [False, True])
@@ -24,7 +24,7 @@ def test_the_loop_gets_its_default_executor_back_and_mavsdk_its_logging(loop_had
         own = ThreadPoolExecutor(max_workers=1) if loop_had_one else None
         if own is not None:
             loop.set_default_executor(own)
-        async with FleetManager(FleetConfig.demo(), FlightFeed(time.monotonic)):
+        async with FleetManager(demo_fleet(), FlightFeed(time.monotonic)):
             assert loop._default_executor not in (None, own)
             assert mavsdk.logging._log_callback_ref is not None
         assert loop._default_executor is own

@@ -12,11 +12,12 @@ from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.frames import enu_to_ned
 from clipswarm_gcs.planning.planner import plan_show
+from clipswarm_gcs.sitl.section import sitl_fleet_config
 
 
 @pytest.fixture(scope="module")
 def path():
-    fleet = FleetConfig.from_dict({
+    fleet = sitl_fleet_config({
         "sitl": {"count": 6, "spacing": 4.0},
         "show": {"origin": {"lat": 47.4, "lon": 8.5, "alt": 400}, "plane": "vertical", "center": [0, 8],
                  "altitude": 7, "size": 8, "hold": 3, "layer_spacing": 2.5},
@@ -68,7 +69,7 @@ def test_still_until_skips_the_hold_only(path):
 
 
 def test_check_flyable_allows_one_port_for_many_sysids():
-    shared = FleetConfig.from_dict({"sitl": {"count": 3, "single_port": True}})
+    shared = sitl_fleet_config({"sitl": {"count": 3, "single_port": True}})
     check_flyable(shared)  # PX4's layout past 10 instances: one URL, sysids tell them apart
     with pytest.raises(UserError, match="both have sysid 2"):
         check_flyable(FleetConfig.from_dict({"vehicles": [

@@ -9,7 +9,6 @@ import pytest
 
 from clipswarm_gcs.colour import NAMED, NEUTRAL
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.fleet_file import FleetConfig
 from clipswarm_gcs.fleet.stream import PlanPath
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.mission.record import RECORD_NAME, MissionRecord, MissionWriter
@@ -17,6 +16,7 @@ from clipswarm_gcs.frames import enu_to_ned
 from clipswarm_gcs.mission.replay import (animate_record, closest_flown, lights_flown, plan_times, plot_record,
                                           recorded_plan, tracking_errors)
 from clipswarm_gcs.planning.planner import plan_show
+from clipswarm_gcs.sitl.section import sitl_fleet_config
 
 OFFSET = 0.25  # metres vehicle 1 flies north of its setpoint
 
@@ -31,7 +31,7 @@ class StepClock:
 
 @pytest.fixture(scope="module")
 def plan():
-    fleet = FleetConfig.from_dict({
+    fleet = sitl_fleet_config({
         "sitl": {"count": 4, "spacing": 4.0},
         "show": {"origin": {"lat": 47.4, "lon": 8.5, "alt": 400}, "plane": "vertical", "center": [0, 8],
                  "altitude": 7, "size": 8, "hold": 2},

@@ -9,15 +9,18 @@ import pytest
 import yaml
 
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.fleet_file import DEFAULT_GRID_SPACING, FleetConfig, grid_vehicles, load_fleet
+from clipswarm_gcs.fleet_file import FleetConfig
+from clipswarm_gcs.pipeline import load_fleet
+from clipswarm_gcs.sitl.layout import DEFAULT_GRID_SPACING
+from clipswarm_gcs.sitl.section import demo_fleet, grid_vehicles, sitl_fleet_config, sitl_section
 
 SITL = Path(__file__).resolve().parents[1] / "sitl"
 
 
 def test_fake_fleet_file_is_the_builtin_demo_fleet():
     config = load_fleet(SITL / "fleet-fake.yaml")
-    assert config == FleetConfig.demo()
-    assert config.sitl.kind == "fake" and config.sitl.count == len(config.vehicles) == 8
+    assert config == demo_fleet()
+    assert sitl_section(config).kind == "fake" and sitl_section(config).count == len(config.vehicles) == 8
     assert [v.url for v in config.vehicles] == [f"udpin://127.0.0.1:{14540 + i}" for i in range(8)]
     assert config.sysids == list(range(1, 9))
     assert config.limits.min_separation == 3.0 and config.limits.max_altitude == 150.0
@@ -36,7 +39,7 @@ def test_px4_fleet_file_has_instances_and_geodetic_homes():
 
 
 def test_sitl_count_generates_a_ground_grid():
-    config = FleetConfig.from_dict({"sitl": {"kind": "fake", "count": 12}})
+    config = sitl_fleet_config({"sitl": {"kind": "fake", "count": 12}})
     homes = config.homes()
     assert len(homes) == 12 and np.allclose(homes[:, 2], 0.0)
     d = np.linalg.norm(homes[:, None] - homes[None], axis=-1) + np.eye(12) * 1e9
@@ -86,19 +89,21 @@ def test_mistakes_name_the_file_and_field(tmp_path, data, message):
 
 def test_faults_are_per_vehicle_and_checked_by_the_fake_autopilot_model():
     faults = {2: {"link_lost_at": 12.5}, "drone-3": {"refuse_arming": True}}
-    config = FleetConfig.from_dict({"sitl": {"kind": "fake", "count": 3, "faults": faults}})
-    assert config.sitl.faults[2].link_lost_at == 12.5 and config.sitl.faults["drone-3"].refuse_arming
+    config = sitl_fleet_config({"sitl": {"kind": "fake", "count": 3, "faults": faults}})
+    assert sitl_section(config).faults[2].link_lost_at == 12.5 and sitl_section(config).faults["drone-3"].refuse_arming
     with pytest.raises(UserError, match="sitl.faults.2.link_lost_after: unknown field"):
-        FleetConfig.from_dict({"sitl": {"kind": "fake", "count": 3, "faults": {2: {"link_lost_after": 1}}}})
+        sitl_fleet_config({"sitl": {"kind": "fake", "count": 3, "faults": {2: {"link_lost_after": 1}}}})
 
 
 def test_the_schema_is_a_leaf_below_planning_and_flying():
-    """Planning and flying both import the fleet file's schema; it must import neither back,
-    not even while it checks homes against a geofence."""
+    """Planning and flying both import the fleet file's schema; it must import neither back, nor
+    the simulator, not even while it checks homes against a geofence."""
     code = ("import sys; from clipswarm_gcs.fleet_file import FleetConfig; "
-            "FleetConfig.grid(2, limits={'geofence': [[-50, -50], [50, -50], [50, 50], [-50, 50]]}); "
+            "FleetConfig.from_dict({'vehicles': [{'url': 'udpin://127.0.0.1:1', 'sysid': s, "
+            "'home': {'east': 9 * s, 'north': 0}} for s in (1, 2)], "
+            "'limits': {'geofence': [[-50, -50], [50, -50], [50, 50], [-50, 50]]}}); "
             "print(sorted(m for m in sys.modules if m.split('.')[:2] in (['clipswarm_gcs', 'fleet'], "
-            "['clipswarm_gcs', 'planning'])))")
+            "['clipswarm_gcs', 'planning'], ['clipswarm_gcs', 'sitl'])))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=SITL.parent).stdout
     assert out.strip() == "[]"

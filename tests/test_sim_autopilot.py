@@ -11,11 +11,11 @@ from collections import Counter
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from clipswarm_gcs.frames import GeoPoint, project
 from clipswarm_gcs.px4 import (ONBOARD_STREAM_RATES_HZ, FlightMode, MainMode, actuators_to_rgb, decode_custom_mode,
                                rgb_to_actuators)
-from clipswarm_gcs.sim.autopilot import FakeAutopilot
-from clipswarm_gcs.sim.faults import Faults
-from clipswarm_gcs.sim.geo import GeoPoint, project
+from clipswarm_gcs.sitl.fake.autopilot import FakeAutopilot
+from clipswarm_gcs.sitl.fake.faults import Faults
 
 pytestmark = pytest.mark.timeout(30)
 

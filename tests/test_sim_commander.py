@@ -6,10 +6,10 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from clipswarm_gcs.px4 import FlightMode, LowBatteryAction, OffboardLossAction
-from clipswarm_gcs.sim.commander import ACCEPTED, IN_AIR, LANDING, ON_GROUND, REJECTED, TAKING_OFF, Commander
-from clipswarm_gcs.sim.dynamics import NAN, Target
-from clipswarm_gcs.sim.faults import Faults
-from clipswarm_gcs.sim.params import ParamStore
+from clipswarm_gcs.sitl.fake.commander import ACCEPTED, IN_AIR, LANDING, ON_GROUND, REJECTED, TAKING_OFF, Commander
+from clipswarm_gcs.sitl.fake.dynamics import NAN, Target
+from clipswarm_gcs.sitl.fake.faults import Faults
+from clipswarm_gcs.sitl.fake.params import ParamStore
 
 pytestmark = pytest.mark.timeout(30)
 

@@ -6,8 +6,8 @@ import random
 import numpy as np
 import pytest
 
-from clipswarm_gcs.sim.dynamics import NAN, Airframe, Battery, ControlParams, DelayLine, Multicopter, Target
-from clipswarm_gcs.sim.geo import GeoPoint, project, reproject
+from clipswarm_gcs.frames import GeoPoint, project, reproject
+from clipswarm_gcs.sitl.fake.dynamics import NAN, Airframe, Battery, ControlParams, DelayLine, Multicopter, Target
 
 pytestmark = pytest.mark.timeout(30)
 

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from clipswarm_gcs.fidelity import RMS_TOLERANCE_M, WORST_TOLERANCE, compare, shared_streams
-from clipswarm_gcs.sim.dynamics import Airframe
+from clipswarm_gcs.sitl.fake.dynamics import Airframe
+from clipswarm_gcs.sitl.fidelity import RMS_TOLERANCE_M, WORST_TOLERANCE, compare, shared_streams
 
 pytestmark = pytest.mark.timeout(120)
 

@@ -13,9 +13,11 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from clipswarm_gcs.fleet_file import grid_vehicles
 from clipswarm_gcs.px4 import FlightMode
-from clipswarm_gcs.sim import FakeFleet, Faults, ManualClock, VehicleSpec, free_udp_ports, sitl_specs
+from clipswarm_gcs.sitl.fake.clock import ManualClock
+from clipswarm_gcs.sitl.fake.faults import Faults
+from clipswarm_gcs.sitl.fake.fleet import FakeFleet, VehicleSpec, free_udp_ports, sitl_specs
+from clipswarm_gcs.sitl.section import grid_vehicles
 
 pytestmark = pytest.mark.timeout(30)
 

@@ -18,7 +18,8 @@ from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, Offboa
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
 from clipswarm_gcs.px4 import FlightMode as Px4Mode
-from clipswarm_gcs.sim import FakeFleet, Faults, VehicleSpec, free_udp_ports
+from clipswarm_gcs.sitl.fake.faults import Faults
+from clipswarm_gcs.sitl.fake.fleet import FakeFleet, VehicleSpec, free_udp_ports
 
 FAST = {"MIS_TAKEOFF_ALT": 3.0, "MPC_TKO_SPEED": 3.0, "MPC_Z_VEL_MAX_DN": 3.0, "MPC_LAND_SPEED": 2.5,
         "MPC_LAND_ALT2": 2.0, "MPC_XY_P": 1.5}

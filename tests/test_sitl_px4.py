@@ -24,9 +24,10 @@ from rich.console import Console
 from clipswarm_gcs import px4
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.fleet.manager import FlightOptions
-from clipswarm_gcs.fleet.px4_sitl import BUILD_ENV, Px4Fleet, find_build, px4_fleet, px4_instances
-from clipswarm_gcs.fleet_file import FleetConfig, load_fleet
+from clipswarm_gcs.fleet_file import FleetConfig
 from clipswarm_gcs import pipeline
+from clipswarm_gcs.pipeline import load_fleet
+from clipswarm_gcs.sitl.px4_fleet import BUILD_ENV, Px4Fleet, find_build, px4_fleet, px4_instances
 
 STANDIN = f"""#!{sys.executable}
 import json, os, signal, sys, time

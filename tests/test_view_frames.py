@@ -8,8 +8,8 @@ import pytest
 from clipswarm_gcs.colour import NEUTRAL, Colour
 from clipswarm_gcs.fleet.events import FlightFeed
 from clipswarm_gcs.fleet.vehicle import VehicleState
-from clipswarm_gcs.fleet_file import load_fleet
 from clipswarm_gcs.formation.types import Formation
+from clipswarm_gcs.pipeline import load_fleet
 from clipswarm_gcs.planning.planner import plan_show
 from clipswarm_gcs.view.live import LiveView
 from clipswarm_gcs.view.scene import MESSAGES_KEPT, fleet_scene

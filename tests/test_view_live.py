@@ -8,7 +8,7 @@ import numpy as np
 from clipswarm_gcs.colour import SHOW_WHITE
 from clipswarm_gcs.mission.replay import flown_positions
 from clipswarm_gcs.planning.types import Plan
-from clipswarm_gcs.sim import free_udp_ports
+from clipswarm_gcs.sitl.fake.fleet import free_udp_ports
 from fly_support import cli, diamond_file, only_record, write_fleet
 from view_support import Running, browser_page, needs_browser
 

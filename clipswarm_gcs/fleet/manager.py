@@ -45,7 +45,7 @@ from clipswarm_gcs.fleet.lights import Lights
 from clipswarm_gcs.fleet.stream import FlightPath, SetpointStream
 from clipswarm_gcs.fleet.vehicle import CommandFailed, Vehicle, VehicleState
 from clipswarm_gcs.fleet.watchdog import Watchdog
-from clipswarm_gcs.fleet_file import FleetConfig
+from clipswarm_gcs.fleet_file import FleetConfig, url_port
 
 __all__ = ["FleetManager", "FlightInterrupted", "FlightOptions", "FlightReport", "check_flyable"]
 
@@ -72,8 +72,6 @@ class FlightInterrupted(Exception):
 def check_flyable(config: FleetConfig, source: str = "fleet file") -> None:
     """What flying needs beyond a valid file: one MAVSDK instance tells systems apart by sysid
     only, and a port can be opened by one URL only (vehicles sharing a port share its URL)."""
-    from clipswarm_gcs.fleet.sitl import url_port
-
     by_sysid: dict[int, str] = {}
     by_port: dict[int, str] = {}
     for v in config.vehicles:

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from clipswarm_gcs.frames import ned_to_enu
-from clipswarm_gcs.sim.fleet import FakeFleet
+from clipswarm_gcs.sitl.fake.fleet import FakeFleet
 from clipswarm_gcs.view.scene import point, scene
 
 

@@ -56,11 +56,11 @@ from clipswarm_gcs.px4 import (
     actuators_to_rgb,
     decode_custom_mode,
 )
-from clipswarm_gcs.sim.commander import ACCEPTED, IN_AIR, Commander
-from clipswarm_gcs.sim.dynamics import NAN, Battery, Target
-from clipswarm_gcs.sim.faults import Faults
-from clipswarm_gcs.sim.geo import GeoPoint, reproject
-from clipswarm_gcs.sim.params import ParamError, ParamStore
+from clipswarm_gcs.frames import GeoPoint, reproject
+from clipswarm_gcs.sitl.fake.commander import ACCEPTED, IN_AIR, Commander
+from clipswarm_gcs.sitl.fake.dynamics import NAN, Battery, Target
+from clipswarm_gcs.sitl.fake.faults import Faults
+from clipswarm_gcs.sitl.fake.params import ParamError, ParamStore
 
 M = mavlink
 SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG

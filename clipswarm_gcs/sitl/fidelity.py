@@ -26,7 +26,7 @@ from clipswarm_gcs.fleet.stream import PlanPath
 from clipswarm_gcs.mission.record import MissionRecord, read_maybe_gzipped
 from clipswarm_gcs.mission.replay import errors_along
 from clipswarm_gcs.planning.types import Plan
-from clipswarm_gcs.sim.dynamics import GRAVITY, NAN, Airframe, ControlParams, DelayLine, Multicopter, Target
+from clipswarm_gcs.sitl.fake.dynamics import GRAVITY, NAN, Airframe, ControlParams, DelayLine, Multicopter, Target
 
 STEP_S = 0.01
 WORST_TOLERANCE = 0.25  # the fake's worst error within 25 % of PX4's

@@ -35,9 +35,9 @@ from enum import Enum
 from pymavlink.dialects.v20 import common as mavlink
 
 from clipswarm_gcs.px4 import OFFBOARD_MIN_RATE_HZ, FlightMode, LowBatteryAction, OffboardLossAction
-from clipswarm_gcs.sim.dynamics import Airframe, Battery, ControlParams, DelayLine, Multicopter, Target
-from clipswarm_gcs.sim.faults import Faults
-from clipswarm_gcs.sim.params import ParamStore
+from clipswarm_gcs.sitl.fake.dynamics import Airframe, Battery, ControlParams, DelayLine, Multicopter, Target
+from clipswarm_gcs.sitl.fake.faults import Faults
+from clipswarm_gcs.sitl.fake.params import ParamStore
 
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED

@@ -25,8 +25,8 @@ from urllib.parse import urlsplit
 
 from clipswarm_gcs import px4
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.fleet.sitl import LOCAL_HOSTS, url_port
-from clipswarm_gcs.fleet_file import FleetConfig, Px4Sitl
+from clipswarm_gcs.fleet_file import FleetConfig, url_port
+from clipswarm_gcs.sitl.section import LOCAL_HOSTS, Px4Sitl, sitl_section
 
 BUILD_ENV = "CLIPSWARM_PX4_BUILD"
 """Environment variable naming PX4's build folder when neither --build nor `sitl.build` does."""
@@ -168,7 +168,8 @@ def px4_fleet(config: FleetConfig, build: Path | None = None, given_as: str = "s
               ) -> Px4Fleet:
     """The PX4 SITL instances for `config`, checked, not started. The build folder: `build`, else the
     file's `sitl: {kind: px4, build}`, else $CLIPSWARM_PX4_BUILD; `given_as` says how to give it."""
-    section = config.sitl if isinstance(config.sitl, Px4Sitl) else None
+    section = sitl_section(config) if config.sitl is not None else None
+    section = section if isinstance(section, Px4Sitl) else None
     if build is None and section is not None:
         build = section.build
     return Px4Fleet(find_build(build, given_as), px4_instances(config), section.params if section else None)

@@ -1,7 +1,7 @@
 """Where the vehicles of a generated SITL fleet talk and stand: one layout for both sides of the link.
 
-`clipswarm-gcs sitl fake` (`sim.fleet.sitl_specs`) and generated fleet files
-(`fleet_file.grid_vehicles`, `FleetConfig.demo()`) both lay their vehicles out here, so a fake
+`clipswarm-gcs sitl fake` (`fake.fleet.sitl_specs`) and generated fleet files
+(`section.grid_vehicles`, `section.demo_fleet()`) both lay their vehicles out here, so a fake
 fleet started by hand and a fleet file generated for the same count and spacing agree vehicle
 for vehicle. It imports only `px4` (PX4's facts), so the fake PX4 may use it as well.
 """

@@ -6,7 +6,7 @@ it has due, a vehicle's messages of one tick packed into one datagram as PX4
 does. No thread per vehicle, so a hundred and more fit in one process
 (scripts/bench_sim.py measures how many).
 
-Ports as PX4 SITL (`clipswarm_gcs.sitl_layout`): vehicle i (sysid i+1) sends
+Ports as PX4 SITL (`clipswarm_gcs.sitl.layout`): vehicle i (sysid i+1) sends
 its API link to 14540+i, from instance 10 on to 14549; MAVSDK listens with
 ``udpin://`` there and answers to where the packets came from. Vehicles that
 send to the same ground-station port share one socket (one radio, many sysids,
@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from pymavlink.dialects.v20 import common as mavlink
 
+from clipswarm_gcs.frames import GeoPoint
 from clipswarm_gcs.px4 import (
     API_BIND_PORT_BASE,
     API_PORT_BASE,
@@ -35,11 +36,10 @@ from clipswarm_gcs.px4 import (
     SITL_HOME_LAT_DEG,
     SITL_HOME_LON_DEG,
 )
-from clipswarm_gcs.sim.autopilot import FakeAutopilot
-from clipswarm_gcs.sim.clock import Clock, MonotonicClock
-from clipswarm_gcs.sim.faults import Faults
-from clipswarm_gcs.sim.geo import GeoPoint
-from clipswarm_gcs.sitl_layout import DEFAULT_GRID_SPACING, sitl_layout
+from clipswarm_gcs.sitl.fake.autopilot import FakeAutopilot
+from clipswarm_gcs.sitl.fake.clock import Clock, MonotonicClock
+from clipswarm_gcs.sitl.fake.faults import Faults
+from clipswarm_gcs.sitl.layout import DEFAULT_GRID_SPACING, sitl_layout
 
 log = logging.getLogger(__name__)
 
