@@ -41,7 +41,6 @@ from clipswarm_gcs.frames import GeoPoint, enu_to_geodetic, geodetic_to_enu
 from clipswarm_gcs.polygon import points_in_polygon
 
 FORMAT_VERSION = 1
-MAX_SYSID = 255
 URL_SCHEMES = ("udpin://", "udpout://", "tcpin://", "tcpout://", "serial://")
 TRACKING_ALLOWANCE_M = 1.0
 """Default of `limits.tracking_allowance`: how far (m) a vehicle may be off its setpoint."""
@@ -83,7 +82,7 @@ class Vehicle(_Model):
 
     name: str = ""  # empty: "drone-<sysid>"
     url: str
-    sysid: int = Field(ge=1, le=MAX_SYSID)
+    sysid: int = Field(ge=1, le=px4.MAX_SYSTEM_ID)
     home: Home
 
     @model_validator(mode="after")

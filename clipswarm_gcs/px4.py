@@ -12,6 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import Enum, IntEnum
 
+from clipswarm_gcs.frames import GeoPoint
+
 # --- SITL port and id layout (ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink) ---
 
 API_PORT_BASE = 14540
@@ -26,10 +28,15 @@ AUTOPILOT_COMPONENT_ID = 1
 FORCE_MAGIC = 21196
 """param2 of COMPONENT_ARM_DISARM that forces it (disarm in air = kill)."""
 
-SITL_HOME_LAT_DEG = 47.397742
-SITL_HOME_LON_DEG = 8.545594
-SITL_HOME_ALT_M = 488.0
-"""PX4 SITL's default home (PX4_HOME_LAT/LON/ALT), metres above mean sea level."""
+MAX_SYSTEM_ID = 254
+"""The highest MAVLink system id a vehicle has here, and so the most vehicles one ground station
+flies: it flies the whole fleet through one MAVSDK instance, which tells systems apart by system
+id alone, and a system id is one byte where 0 is broadcast and 255 is by convention a ground
+station's own (QGroundControl's). A fake fleet is as large, its vehicles told apart the same way;
+larger generated fleets are for planning only (their ids repeat, so they cannot fly)."""
+
+SITL_HOME = GeoPoint(47.397742, 8.545594, 488.0)
+"""PX4 SITL's default home (PX4_HOME_LAT/LON/ALT), altitude in metres above mean sea level."""
 
 
 def sitl_system_id(instance: int) -> int:

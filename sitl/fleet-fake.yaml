@@ -6,7 +6,8 @@
 version: 1
 
 # Simulated fleet: PX4 SITL layout, instance i -> sysid i+1, API link on UDP 14540+i.
-# `faults` maps a sysid (or name) to fault settings of the fake autopilot.
+# `faults` maps a sysid (or name, or `all` for every vehicle) to fault settings of the fake autopilot,
+# e.g. {all: {packet_loss_pct: 5}, 3: {link_lost_at: 12}}.
 sitl: {kind: fake, count: 8, port_base: 14540, single_port: false, seed: 0, spacing: 7.5, faults: {}}
 
 vehicles:   # leave out to have sitl.count vehicles generated on a sitl.spacing grid

@@ -149,7 +149,7 @@ def test_vehicles_that_wander_as_px4_sitl_does_still_fly_the_show_apart_and_land
     """Every fake vehicle hovers off its setpoints as PX4 SITL does (0.34 m mean): the show still
     completes, the tracking allowance keeps every pair apart, each lands near its home."""
     formation = Path(__file__).parent / "data" / "px4-sitl" / "diamond-5" / "formation.json"
-    fleet = write_fleet(tmp_path / "fleet.yaml", 5, size=20.0, faults={"*": {"wander": True}})
+    fleet = write_fleet(tmp_path / "fleet.yaml", 5, size=20.0, faults={"all": {"wander": True}})
     missions = tmp_path / "missions"
     result = run_cli("fly", "a diamond", "--fleet", str(fleet), "--formation", str(formation),
                      "--missions", str(missions), "--no-live")

@@ -99,7 +99,7 @@ def test_offboard_refused(tmp_path, formation):
 
 
 def test_twenty_percent_packet_loss_still_flies_the_show(tmp_path, formation):
-    result, rec = fly(tmp_path, formation, {"*": {"packet_loss_pct": 20.0}})
+    result, rec = fly(tmp_path, formation, {"all": {"packet_loss_pct": 20.0}})
     assert result.returncode == 0, result.stderr[-3000:]
     assert rec.end["outcome"] == "completed" and not policy_events(rec)
     for e in tracking_errors(rec):

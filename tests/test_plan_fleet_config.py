@@ -49,7 +49,7 @@ def test_sitl_count_generates_a_ground_grid():
     single = grid_vehicles(4, single_port=True, port_base=15000)
     assert {v.url for v in single} == {"udpin://127.0.0.1:15000"} and [v.sysid for v in single] == [1, 2, 3, 4]
     big = grid_vehicles(300)
-    assert len({(v.url, v.sysid) for v in big}) == 300 and max(v.sysid for v in big) == 255
+    assert len({(v.url, v.sysid) for v in big}) == 300 and max(v.sysid for v in big) == 254
 
 
 @pytest.mark.parametrize("data, message", [

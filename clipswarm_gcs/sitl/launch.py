@@ -2,7 +2,7 @@
 
 Each listed vehicle of a `sitl: {kind: fake}` file becomes one fake PX4 (`clipswarm_gcs.sitl.fake`)
 that boots at its home, has the file's sysid and sends to the port of its URL, so the ground
-station connects to it exactly as it would to PX4 SITL. Faults are keyed by sysid or name; `"*"`
+station connects to it exactly as it would to PX4 SITL. Faults are keyed by sysid or name; `all`
 gives every vehicle the same ones (e.g. packet loss).
 """
 
@@ -13,13 +13,10 @@ from urllib.parse import urlsplit
 from clipswarm_gcs import px4
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.fleet_file import FleetConfig, url_port
-from clipswarm_gcs.frames import GeoPoint
 from clipswarm_gcs.sitl.fake.faults import Faults
 from clipswarm_gcs.sitl.fake.fleet import FakeFleet, VehicleSpec
 from clipswarm_gcs.sitl.px4_fleet import Px4Fleet, px4_fleet
 from clipswarm_gcs.sitl.section import LOCAL_HOSTS, FakeSitl, Px4Sitl, sitl_section
-
-ALL = "*"
 
 
 def sitl_fleet(config: FleetConfig) -> FakeFleet | Px4Fleet:
@@ -27,33 +24,12 @@ def sitl_fleet(config: FleetConfig) -> FakeFleet | Px4Fleet:
     return px4_fleet(config) if isinstance(sitl_section(config), Px4Sitl) else fake_fleet(config)
 
 
-def fake_faults(config: FleetConfig, section: FakeSitl) -> dict[int, Faults]:
-    """Each vehicle's faults from `sitl.faults` (keys: sysid, name or "*")."""
-    by_name = {v.name: v.sysid for v in config.vehicles}
-    sysids = set(config.sysids)
-    out: dict[int, Faults] = {}
-    base = section.faults.get(ALL)
-    for key, faults in section.faults.items():
-        if key == ALL:
-            continue
-        sid = by_name.get(key) if isinstance(key, str) and not key.isdigit() else int(key)
-        if sid not in sysids:
-            raise UserError(f"sitl.faults names {key!r}, which is no vehicle of the fleet file "
-                            f"(sysids {sorted(sysids)}; names {', '.join(by_name)})")
-        merged = base.model_dump(exclude_defaults=True) if base else {}
-        merged.update(faults.model_dump(exclude_defaults=True))
-        out[sid] = Faults.model_validate(merged)
-    for sid in sysids:
-        out.setdefault(sid, base or Faults())
-    return out
-
-
 def fake_fleet(config: FleetConfig) -> FakeFleet:
     """A FakeFleet (not started) for a fleet file with `sitl: {kind: fake}`."""
     section = sitl_section(config)
     if not isinstance(section, FakeSitl):
         raise UserError("this fleet file has no `sitl: {kind: fake}` section, so there is no fake fleet to start")
-    faults = fake_faults(config, section)
+    faults = section.vehicle_faults(config.vehicles)
     specs = []
     for v, home in zip(config.vehicles, config.homes()):
         host = urlsplit(v.url).hostname
@@ -63,10 +39,7 @@ def fake_fleet(config: FleetConfig) -> FakeFleet:
         try:
             specs.append(VehicleSpec(sysid=v.sysid, gcs_port=url_port(v.url), bind_port=0,
                                      home_offset_m=(float(home[1]), float(home[0])),
-                                     faults=faults[v.sysid], params=section.params))
+                                     faults=faults.get(v.sysid, Faults()), params=section.params))
         except ValueError as err:
             raise UserError(f"sitl section: {err}".replace("\n", " ")) from None
-    origin = config.show.origin
-    geo = GeoPoint(origin.lat, origin.lon, origin.alt) if origin is not None else \
-        GeoPoint(px4.SITL_HOME_LAT_DEG, px4.SITL_HOME_LON_DEG, px4.SITL_HOME_ALT_M)
-    return FakeFleet(specs, origin=geo, seed=section.seed)
+    return FakeFleet(specs, origin=config.show.origin or px4.SITL_HOME, seed=section.seed)

@@ -8,7 +8,7 @@ a listed fleet against the section, and validates the rest as the product's `Fle
 `UserError` naming the file and the field.
 
     sitl: {kind: fake, count: 8, port_base: 14540, single_port: false, seed: 0, spacing: 7.5,
-           faults: {"*": {packet_loss_pct: 5}, 3: {link_lost_at: 12}}, params: {MPC_TKO_SPEED: 3}}
+           faults: {all: {packet_loss_pct: 5}, 3: {link_lost_at: 12}}, params: {MPC_TKO_SPEED: 3}}
     sitl: {kind: px4, build: PX4-Autopilot/build/px4_sitl_default, params: {}}
 """
 
@@ -22,8 +22,8 @@ from pydantic import (BaseModel, ConfigDict, Discriminator, Field, PositiveFloat
 
 from clipswarm_gcs import px4
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.fleet_file import MAX_SYSID, TRACKED_LIMITS, FleetConfig, Home, Vehicle, describe_error
-from clipswarm_gcs.sitl.fake.faults import Faults
+from clipswarm_gcs.fleet_file import TRACKED_LIMITS, FleetConfig, Home, Vehicle, describe_error
+from clipswarm_gcs.sitl.fake.faults import ALL, Faults, assign_faults
 from clipswarm_gcs.sitl.layout import DEFAULT_GRID_SPACING, sitl_layout
 
 DEMO_FLEET_SIZE = 8
@@ -37,18 +37,27 @@ class _Model(BaseModel):
 
 class FakeSitl(_Model):
     """A fake fleet (`clipswarm_gcs.sitl.fake`) to start before flying. `faults`: per vehicle (sysid or
-    name, `"*"` for all) the fake autopilot's `Faults` (e.g. `{3: {link_lost_at: 12}, drone-2:
+    name, `all` for every one) the fake autopilot's `Faults` (e.g. `{3: {link_lost_at: 12}, drone-2:
     {refuse_arming: true}}`); `params`: PX4 parameters every fake vehicle boots with (e.g.
-    `{MPC_TKO_SPEED: 3}`)."""
+    `{MPC_TKO_SPEED: 3}`). More than `px4.MAX_SYSTEM_ID` vehicles can be planned, not flown."""
 
     kind: Literal["fake"] = "fake"
-    count: int = Field(ge=1, le=5000)
+    count: int = Field(ge=1)
     port_base: int = Field(default=px4.API_PORT_BASE, ge=1024, le=60000)
     single_port: bool = False
     seed: int = 0
     spacing: PositiveFloat = DEFAULT_GRID_SPACING
     faults: dict[int | str, Faults] = Field(default_factory=dict)
     params: dict[str, float] = Field(default_factory=dict)
+
+    def vehicle_faults(self, vehicles: list[Vehicle]) -> dict[int, Faults]:
+        """Each vehicle's faults by sysid: `all` first, then each vehicle's own added to them."""
+        entries = sorted(((key, f.model_dump(exclude_unset=True)) for key, f in self.faults.items()),
+                         key=lambda entry: entry[0] != ALL)
+        try:
+            return assign_faults(entries, [v.sysid for v in vehicles], {v.name: v.sysid for v in vehicles})
+        except ValueError as err:
+            raise UserError(f"sitl.faults {err}") from None
 
 
 class Px4Sitl(_Model):
@@ -123,16 +132,16 @@ def grid_vehicles(count: int, *, spacing: float = DEFAULT_GRID_SPACING, port_bas
     """`count` vehicles laid out as `sitl fake` lays out its own (`sitl_layout`): numbered like PX4
     SITL instances 0..count-1, sysid i+1 on PX4's API port for instance i (shifted to `port_base`),
     or all on `port_base` when `single_port` (told apart by sysid), homes on a centred grid.
-    MAVLink has 255 system ids: beyond them (large fleets for planning only) vehicle i gets
-    port_base + i and sysid i % 255 + 1."""
-    if single_port and count > MAX_SYSID:
-        raise UserError(f"one port tells at most {MAX_SYSID} vehicles apart (by sysid); "
+    Beyond `px4.MAX_SYSTEM_ID` vehicles (large fleets for planning only) vehicle i gets
+    port_base + i and sysid i % MAX_SYSTEM_ID + 1."""
+    if single_port and count > px4.MAX_SYSTEM_ID:
+        raise UserError(f"one port tells at most {px4.MAX_SYSTEM_ID} vehicles apart (by sysid); "
                         f"{count} need single_port: false")
     out = []
     for s in sitl_layout(count, spacing, port_base=port_base, single_port=single_port):
         port, sysid = s.port, s.sysid
-        if s.instance >= MAX_SYSID:
-            port, sysid = port_base + s.instance, s.instance % MAX_SYSID + 1
+        if s.instance >= px4.MAX_SYSTEM_ID:
+            port, sysid = port_base + s.instance, s.instance % px4.MAX_SYSTEM_ID + 1
         out.append(Vehicle(name=f"drone-{s.instance + 1}", url=f"udpin://{host}:{port}", sysid=sysid,
                            home=Home(east=round(s.east, 3), north=round(s.north, 3))))
     return out
@@ -147,5 +156,4 @@ def grid_fleet(count: int, **sections: Any) -> FleetConfig:
 def demo_fleet() -> FleetConfig:
     """The built-in fleet for demos and `plan` without --fleet: what sitl/fleet-fake.yaml holds
     (8 fake vehicles on a 7.5 m grid, the show frame anchored at PX4 SITL's default home)."""
-    origin = {"lat": px4.SITL_HOME_LAT_DEG, "lon": px4.SITL_HOME_LON_DEG, "alt": px4.SITL_HOME_ALT_M}
-    return grid_fleet(DEMO_FLEET_SIZE, show={"origin": origin}, limits=dict(TRACKED_LIMITS))
+    return grid_fleet(DEMO_FLEET_SIZE, show={"origin": px4.SITL_HOME}, limits=dict(TRACKED_LIMITS))

@@ -3,9 +3,13 @@
 A `Faults` record is plain data so that a fleet file can embed one per vehicle;
 times are seconds after the fleet started. `Faults.parse` reads the command
 line's compact form, e.g. ``link_lost_at=5,link_back_at=9,packet_loss_pct=10``.
+Who has which faults is one grammar for the command line and the fleet file:
+a sysid, a vehicle's name (fleet file), or `all` for every vehicle (`assign_faults`).
 """
 
 from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -56,23 +60,43 @@ class Faults(BaseModel):
         return _validated(fields)
 
 
+ALL = "all"
+"""Who stands for every vehicle, in a fleet file's `sitl.faults` and in `--fault all:...` alike."""
+
+
+def assign_faults(entries: Iterable[tuple[int | str, Mapping[str, object]]], sysids: Sequence[int],
+                  names: Mapping[str, int] | None = None) -> dict[int, Faults]:
+    """Faults per sysid from (who, fields) in order, each adding to those before: who is `ALL`, a
+    sysid, or a name in `names` (name -> sysid). Vehicles that no entry names are left out."""
+    names = names or {}
+    fields: dict[int, dict[str, object]] = {}
+    for who, given in entries:
+        if who == ALL:
+            targets = list(sysids)
+        else:
+            sysid = int(who) if isinstance(who, int) or who.strip().isdigit() else names.get(who)
+            if sysid not in sysids:
+                named = f"; names {', '.join(names)}" if names else ""
+                raise ValueError(f"names {who!r}, which is no vehicle of the fleet (sysids {min(sysids)}..{max(sysids)}"
+                                 f"{named}; {ALL}: every vehicle)")
+            targets = [sysid]
+        for sysid in targets:
+            fields.setdefault(sysid, {}).update(given)
+    return {sysid: _validated(f) for sysid, f in fields.items()}
+
+
 def fault_assignments(texts: list[str], sysids: list[int]) -> dict[int, Faults]:
     """Faults per sysid from ``SYSID:key=value,...`` or ``all:key=value,...`` (later ones add to earlier)."""
-    fields: dict[int, dict[str, object]] = {}
+    entries = []
     for text in texts:
         who, sep, rest = text.partition(":")
         if not sep:
-            raise ValueError(f"fault {text!r} needs SYSID: or all: in front")
-        if who.strip() == "all":
-            targets = sysids
-        elif who.strip().isdigit() and int(who) in sysids:
-            targets = [int(who)]
-        else:
-            raise ValueError(f"fault {text!r}: {who!r} is not 'all' or one of the sysids {sysids[0]}..{sysids[-1]}")
-        parsed = Faults.parse(rest).model_dump(exclude_unset=True)
-        for sysid in targets:
-            fields.setdefault(sysid, {}).update(parsed)
-    return {sysid: _validated(f) for sysid, f in fields.items()}
+            raise ValueError(f"fault {text!r} needs SYSID: or {ALL}: in front")
+        entries.append((who.strip(), Faults.parse(rest).model_dump(exclude_unset=True)))
+    try:
+        return assign_faults(entries, sysids)
+    except ValueError as err:
+        raise ValueError(f"--fault {err}") from None
 
 
 def _validated(fields: dict[str, object]) -> Faults:

@@ -28,14 +28,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from pymavlink.dialects.v20 import common as mavlink
 
 from clipswarm_gcs.frames import GeoPoint
-from clipswarm_gcs.px4 import (
-    API_BIND_PORT_BASE,
-    API_PORT_BASE,
-    PARAMS,
-    SITL_HOME_ALT_M,
-    SITL_HOME_LAT_DEG,
-    SITL_HOME_LON_DEG,
-)
+from clipswarm_gcs.px4 import API_BIND_PORT_BASE, API_PORT_BASE, MAX_SYSTEM_ID, PARAMS, SITL_HOME
 from clipswarm_gcs.sitl.fake.autopilot import FakeAutopilot
 from clipswarm_gcs.sitl.fake.clock import Clock, MonotonicClock
 from clipswarm_gcs.sitl.fake.faults import Faults
@@ -44,7 +37,6 @@ from clipswarm_gcs.sitl.layout import DEFAULT_GRID_SPACING, sitl_layout
 log = logging.getLogger(__name__)
 
 LOOPBACK = "127.0.0.1"
-SITL_ORIGIN = GeoPoint(SITL_HOME_LAT_DEG, SITL_HOME_LON_DEG, SITL_HOME_ALT_M)
 DEFAULT_TICK_HZ = 50.0  # the fastest PX4 streams are 50 Hz; a late tick sends two (autopilot.poll)
 SOCKET_BUFFER_BYTES = 1 << 21
 MAX_DATAGRAM_BYTES = 1400  # PX4 packs the messages of one loop into one datagram up to about this
@@ -56,7 +48,7 @@ class VehicleSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    sysid: int = Field(ge=1, le=254)
+    sysid: int = Field(ge=1, le=MAX_SYSTEM_ID)
     gcs_port: int = Field(ge=1, le=65535, description="UDP port it sends its API link to (MAVSDK udpin)")
     bind_port: int = Field(0, ge=0, le=65535, description="its own UDP port; 0 picks a free one")
     home_offset_m: tuple[float, float] = Field((0.0, 0.0), description="north, east of the fleet origin, m")
@@ -81,8 +73,8 @@ def sitl_specs(count: int, *, port_base: int = API_PORT_BASE, bind_base: int = A
     ports), standing on a centred grid `spacing_m` apart around the fleet's origin.
     `faults` maps sysid to that vehicle's faults; `params` applies to all.
     """
-    if not 1 <= count <= 254:
-        raise ValueError(f"count must be 1..254, not {count}")
+    if not 1 <= count <= MAX_SYSTEM_ID:
+        raise ValueError(f"count must be 1..{MAX_SYSTEM_ID}, not {count}")
     if spacing_m < 0:
         raise ValueError("spacing_m must not be negative")
     slots = sitl_layout(count, spacing_m, port_base=port_base, bind_base=bind_base, single_port=single_port)
@@ -203,7 +195,7 @@ class FakeFleet:
     `clock` is the fleet's time source (fault times count from when it opens).
     """
 
-    def __init__(self, specs: Sequence[VehicleSpec], *, origin: GeoPoint = SITL_ORIGIN, clock: Clock | None = None,
+    def __init__(self, specs: Sequence[VehicleSpec], *, origin: GeoPoint = SITL_HOME, clock: Clock | None = None,
                  seed: int = 0, host: str = LOOPBACK, tick_hz: float = DEFAULT_TICK_HZ) -> None:
         sysids = [s.sysid for s in specs]
         if not specs:
