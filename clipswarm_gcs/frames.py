@@ -1,4 +1,4 @@
-"""The coordinate frames of a show, and the one place that converts between them.
+"""The coordinate frames of a show, the earth model, and the one place that converts between them.
 
 - **show frame**: ENU at the show origin, metres: x east, y north, z up. Plans, homes,
   formation targets and the Skybrush export live here. `show.heading` only rotates the
@@ -6,9 +6,15 @@
 - **vehicle NED**: PX4's local frame of one vehicle: x north, y east, z down, metres, with its
   origin at the vehicle's boot position (its `home` in the fleet file). Offboard setpoints
   (SET_POSITION_TARGET_LOCAL_NED) are in this frame, so each vehicle gets its own numbers.
-- **geodetic**: WGS-84 latitude/longitude (degrees) and altitude (m above mean sea level),
-  mapped to the show frame on the local tangent plane at the show origin. Up is the altitude
-  difference; the horizontal mapping is good to centimetres across a show site (a few km).
+- **geodetic**: latitude/longitude (degrees) and altitude (m above mean sea level), mapped to
+  the show frame by PX4's own local projection (MapProjection: azimuthal equidistant on a
+  6371 km sphere) at the show origin. PX4 turns its local NED into the latitude/longitude it
+  reports with that projection, so reading them back with it gives PX4's metres, not an
+  ellipsoid's (WGS-84's radii differ from PX4's sphere by 0.29 % east-west at 47 deg). Up is
+  the altitude difference. Both sides of the link use this module: the ground station, and
+  the fake PX4 that reports positions as PX4 does. Each PX4 projects from its own home, so a
+  vehicle far from the show origin has its north turned by the meridian convergence (1.7e-4 rad
+  1 km east of it at 47 deg): as on PX4, its NED setpoints then land that much turned.
 """
 
 from __future__ import annotations
@@ -75,38 +81,23 @@ def project(ref_lat_deg: float, ref_lon_deg: float, lat_deg: float, lon_deg: flo
     return north, east
 
 
-WGS84_A = 6378137.0
-"""Semi-major axis (m)."""
-WGS84_E2 = 6.69437999014e-3
-"""First eccentricity squared."""
-
-
-def _radii(lat0_deg: float, alt0: float) -> tuple[float, float]:
-    """Meridional and prime-vertical radii of curvature (m) at the origin, plus its altitude."""
-    s = math.sin(math.radians(lat0_deg))
-    w = 1.0 - WGS84_E2 * s * s
-    return WGS84_A * (1.0 - WGS84_E2) / w**1.5 + alt0, WGS84_A / math.sqrt(w) + alt0
+_project = np.vectorize(project, otypes=[float, float])
+_reproject = np.vectorize(reproject, otypes=[float, float])
 
 
 def geodetic_to_enu(lat: np.ndarray | float, lon: np.ndarray | float, alt: np.ndarray | float,
                     origin: tuple[float, float, float]) -> np.ndarray:
     """Geodetic points -> show frame (..., 3) relative to `origin` = (lat, lon, alt)."""
     lat0, lon0, alt0 = origin
-    r_m, r_n = _radii(lat0, alt0)
-    lat, lon, alt = np.asarray(lat, float), np.asarray(lon, float), np.asarray(alt, float)
-    lat_mid = np.radians((lat + lat0) / 2.0)
-    east = np.radians(lon - lon0) * r_n * np.cos(lat_mid)
-    north = np.radians(lat - lat0) * r_m
-    return np.stack(np.broadcast_arrays(east, north, alt - alt0), axis=-1)
+    north, east = _project(lat0, lon0, lat, lon)
+    return np.stack(np.broadcast_arrays(east, north, np.asarray(alt, float) - alt0), axis=-1)
 
 
 def enu_to_geodetic(enu: np.ndarray, origin: tuple[float, float, float]) -> np.ndarray:
-    """Show frame (..., 3) -> (..., 3) of (lat, lon, alt); the exact inverse of `geodetic_to_enu`."""
+    """Show frame (..., 3) -> (..., 3) of (lat, lon, alt); the inverse of `geodetic_to_enu`."""
     lat0, lon0, alt0 = origin
-    r_m, r_n = _radii(lat0, alt0)
     enu = np.asarray(enu, float)
-    lat = lat0 + np.degrees(enu[..., 1] / r_m)
-    lon = lon0 + np.degrees(enu[..., 0] / (r_n * np.cos(np.radians((lat + lat0) / 2.0))))
+    lat, lon = _reproject(lat0, lon0, enu[..., 1], enu[..., 0])
     return np.stack([lat, lon, alt0 + enu[..., 2]], axis=-1)
 
 

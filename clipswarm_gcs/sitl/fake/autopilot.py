@@ -56,7 +56,7 @@ from clipswarm_gcs.px4 import (
     actuators_to_rgb,
     decode_custom_mode,
 )
-from clipswarm_gcs.frames import GeoPoint, reproject
+from clipswarm_gcs.frames import GeoPoint
 from clipswarm_gcs.sitl.fake.commander import ACCEPTED, IN_AIR, Commander
 from clipswarm_gcs.sitl.fake.dynamics import NAN, Battery, Target
 from clipswarm_gcs.sitl.fake.faults import Faults
@@ -508,13 +508,18 @@ class FakeAutopilot:
     def _send_extended_sys_state(self, now: float) -> None:
         self.mav.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, self.commander.landed_state)
 
+    def geodetic(self, north: float, east: float, down: float) -> GeoPoint:
+        """Where a point of this vehicle's local NED frame is on the earth, as PX4 reports it: its
+        map projection at the boot point (the estimator's origin)."""
+        return self.boot_point.offset(north, east, -down)
+
     def _send_home_position(self, now: float) -> None:
         c = self.commander
         home = c.home
-        lat, lon = reproject(self.boot_point.lat, self.boot_point.lon, home[0], home[1])
+        where = self.geodetic(*home)
         half = c.home_yaw / 2.0
-        self.mav.home_position_send(int(round(lat * 1e7)), int(round(lon * 1e7)),
-                                    int(round((self.boot_point.alt - home[2]) * 1000)),
+        self.mav.home_position_send(int(round(where.lat * 1e7)), int(round(where.lon * 1e7)),
+                                    int(round(where.alt * 1000)),
                                     home[0], home[1], home[2], [math.cos(half), 0.0, 0.0, math.sin(half)],
                                     0.0, 0.0, 0.0, int((now - self._boot) * 1e6))
 
@@ -523,11 +528,11 @@ class FakeAutopilot:
         if not c.gps_ok(now):
             return  # PX4 streams position only while its estimate is valid (no GPS, no flow: not)
         pos, vel = c.body.pos, c.body.vel
-        lat, lon = reproject(self.boot_point.lat, self.boot_point.lon, pos[0], pos[1])
+        where = self.geodetic(*pos)
         heading = int(round(math.degrees(c.body.yaw) * 100)) % 36000
         self._pack_v2(mavlink.MAVLink_global_position_int_message,
-                      self.time_boot_ms(now), int(round(lat * 1e7)), int(round(lon * 1e7)),
-                      int(round((self.boot_point.alt - pos[2]) * 1000)), int(round((c.home[2] - pos[2]) * 1000)),
+                      self.time_boot_ms(now), int(round(where.lat * 1e7)), int(round(where.lon * 1e7)),
+                      int(round(where.alt * 1000)), int(round((c.home[2] - pos[2]) * 1000)),
                       int(round(vel[0] * 100)), int(round(vel[1] * 100)), int(round(vel[2] * 100)), heading)
 
     def _send_local_position_ned(self, now: float) -> None:
