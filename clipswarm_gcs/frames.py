@@ -1,4 +1,4 @@
-"""The coordinate frames of a show, and the one place that converts between them.
+"""The coordinate frames of a show, the earth model, and the one place that converts between them.
 
 - **show frame**: ENU at the show origin, metres: x east, y north, z up. Plans, homes,
   formation targets and the Skybrush export live here. `show.heading` only rotates the
@@ -6,49 +6,98 @@
 - **vehicle NED**: PX4's local frame of one vehicle: x north, y east, z down, metres, with its
   origin at the vehicle's boot position (its `home` in the fleet file). Offboard setpoints
   (SET_POSITION_TARGET_LOCAL_NED) are in this frame, so each vehicle gets its own numbers.
-- **geodetic**: WGS-84 latitude/longitude (degrees) and altitude (m above mean sea level),
-  mapped to the show frame on the local tangent plane at the show origin. Up is the altitude
-  difference; the horizontal mapping is good to centimetres across a show site (a few km).
+- **geodetic**: latitude/longitude (degrees) and altitude (m above mean sea level), mapped to
+  the show frame by PX4's own local projection (MapProjection: azimuthal equidistant on a
+  6371 km sphere) at the show origin. PX4 turns its local NED into the latitude/longitude it
+  reports with that projection, so reading them back with it gives PX4's metres, not an
+  ellipsoid's (WGS-84's radii differ from PX4's sphere by 0.29 % east-west at 47 deg). Up is
+  the altitude difference. Both sides of the link use this module: the ground station, and
+  the fake PX4 that reports positions as PX4 does. Each PX4 projects from its own home, so a
+  vehicle far from the show origin has its north turned by the meridian convergence (1.7e-4 rad
+  1 km east of it at 47 deg): as on PX4, its NED setpoints then land that much turned.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Annotated
 
 import numpy as np
+from pydantic import ConfigDict, Field
+from pydantic.dataclasses import dataclass
 
-WGS84_A = 6378137.0
-"""Semi-major axis (m)."""
-WGS84_E2 = 6.69437999014e-3
-"""First eccentricity squared."""
+EARTH_RADIUS_M = 6371000.0
+"""PX4's CONSTANTS_RADIUS_OF_EARTH: the sphere of its MapProjection."""
 
 
-def _radii(lat0_deg: float, alt0: float) -> tuple[float, float]:
-    """Meridional and prime-vertical radii of curvature (m) at the origin, plus its altitude."""
-    s = math.sin(math.radians(lat0_deg))
-    w = 1.0 - WGS84_E2 * s * s
-    return WGS84_A * (1.0 - WGS84_E2) / w**1.5 + alt0, WGS84_A / math.sqrt(w) + alt0
+@dataclass(frozen=True, config=ConfigDict(extra="forbid"))
+class GeoPoint:
+    """A point on the earth: latitude and longitude in degrees, altitude in metres above mean sea level.
+
+    One type for both sides of the link: a fake vehicle's boot point, and a fleet file's
+    `show.origin` (validated there like the rest of the file, so it is a pydantic dataclass).
+    """
+
+    lat: Annotated[float, Field(ge=-90, le=90)]
+    lon: Annotated[float, Field(ge=-180, le=180)]
+    alt: float = 0.0
+
+    def offset(self, north_m: float, east_m: float, up_m: float = 0.0) -> GeoPoint:
+        """The point `north_m`, `east_m`, `up_m` away from this one (PX4's projection at this point)."""
+        lat, lon = reproject(self.lat, self.lon, north_m, east_m)
+        return GeoPoint(lat, lon, self.alt + up_m)
+
+
+def reproject(ref_lat_deg: float, ref_lon_deg: float, north_m: float, east_m: float) -> tuple[float, float]:
+    """Latitude, longitude (deg) of a point north/east of a reference point (PX4's map_projection_reproject)."""
+    lat0 = math.radians(ref_lat_deg)
+    lon0 = math.radians(ref_lon_deg)
+    x = north_m / EARTH_RADIUS_M
+    y = east_m / EARTH_RADIUS_M
+    c = math.hypot(x, y)
+    if c == 0.0:
+        return ref_lat_deg, ref_lon_deg
+    sin_c, cos_c = math.sin(c), math.cos(c)
+    sin_lat0, cos_lat0 = math.sin(lat0), math.cos(lat0)
+    lat = math.asin(cos_c * sin_lat0 + x * sin_c * cos_lat0 / c)
+    lon = lon0 + math.atan2(y * sin_c, c * cos_lat0 * cos_c - x * sin_lat0 * sin_c)
+    return math.degrees(lat), math.degrees(lon)
+
+
+def project(ref_lat_deg: float, ref_lon_deg: float, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+    """North, east (m) of a point from a reference point: the inverse of `reproject` (map_projection_project)."""
+    lat0 = math.radians(ref_lat_deg)
+    lon0 = math.radians(ref_lon_deg)
+    lat = math.radians(lat_deg)
+    lon = math.radians(lon_deg)
+    sin_lat0, cos_lat0 = math.sin(lat0), math.cos(lat0)
+    sin_lat, cos_lat = math.sin(lat), math.cos(lat)
+    cos_d_lon = math.cos(lon - lon0)
+    arg = max(-1.0, min(1.0, sin_lat0 * sin_lat + cos_lat0 * cos_lat * cos_d_lon))
+    c = math.acos(arg)
+    k = 1.0 if abs(c) < 1e-12 else c / math.sin(c)
+    north = k * (cos_lat0 * sin_lat - sin_lat0 * cos_lat * cos_d_lon) * EARTH_RADIUS_M
+    east = k * cos_lat * math.sin(lon - lon0) * EARTH_RADIUS_M
+    return north, east
+
+
+_project = np.vectorize(project, otypes=[float, float])
+_reproject = np.vectorize(reproject, otypes=[float, float])
 
 
 def geodetic_to_enu(lat: np.ndarray | float, lon: np.ndarray | float, alt: np.ndarray | float,
                     origin: tuple[float, float, float]) -> np.ndarray:
     """Geodetic points -> show frame (..., 3) relative to `origin` = (lat, lon, alt)."""
     lat0, lon0, alt0 = origin
-    r_m, r_n = _radii(lat0, alt0)
-    lat, lon, alt = np.asarray(lat, float), np.asarray(lon, float), np.asarray(alt, float)
-    lat_mid = np.radians((lat + lat0) / 2.0)
-    east = np.radians(lon - lon0) * r_n * np.cos(lat_mid)
-    north = np.radians(lat - lat0) * r_m
-    return np.stack(np.broadcast_arrays(east, north, alt - alt0), axis=-1)
+    north, east = _project(lat0, lon0, lat, lon)
+    return np.stack(np.broadcast_arrays(east, north, np.asarray(alt, float) - alt0), axis=-1)
 
 
 def enu_to_geodetic(enu: np.ndarray, origin: tuple[float, float, float]) -> np.ndarray:
-    """Show frame (..., 3) -> (..., 3) of (lat, lon, alt); the exact inverse of `geodetic_to_enu`."""
+    """Show frame (..., 3) -> (..., 3) of (lat, lon, alt); the inverse of `geodetic_to_enu`."""
     lat0, lon0, alt0 = origin
-    r_m, r_n = _radii(lat0, alt0)
     enu = np.asarray(enu, float)
-    lat = lat0 + np.degrees(enu[..., 1] / r_m)
-    lon = lon0 + np.degrees(enu[..., 0] / (r_n * np.cos(np.radians((lat + lat0) / 2.0))))
+    lat, lon = _reproject(lat0, lon0, enu[..., 1], enu[..., 0])
     return np.stack([lat, lon, alt0 + enu[..., 2]], axis=-1)
 
 

@@ -16,9 +16,9 @@ from fly_support import FAST_PX4, ORIGIN, diamond_file, ever, last_value, min_se
     run_cli, run_cli_and_signal, write_fleet
 
 from clipswarm_gcs.formation.types import Formation
+from clipswarm_gcs.frames import GeoPoint
 from clipswarm_gcs.mission.analysis import closest_flown, tracking_errors
-from clipswarm_gcs.sim import FakeFleet, VehicleSpec
-from clipswarm_gcs.sim.geo import GeoPoint
+from clipswarm_gcs.sitl.fake.fleet import FakeFleet, VehicleSpec
 
 SYSIDS = [1, 2, 3, 4, 5]
 
@@ -99,7 +99,7 @@ def test_offboard_refused(tmp_path, formation):
 
 
 def test_twenty_percent_packet_loss_still_flies_the_show(tmp_path, formation):
-    result, rec = fly(tmp_path, formation, {"*": {"packet_loss_pct": 20.0}})
+    result, rec = fly(tmp_path, formation, {"all": {"packet_loss_pct": 20.0}})
     assert result.returncode == 0, result.stderr[-3000:]
     assert rec.end["outcome"] == "completed" and not policy_events(rec)
     for e in tracking_errors(rec):

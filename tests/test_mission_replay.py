@@ -10,7 +10,6 @@ from rich.console import Console
 
 from clipswarm_gcs.colour import NAMED, NEUTRAL
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.fleet_file import FleetConfig
 from clipswarm_gcs.fleet.stream import PlanPath
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.mission.record import RECORD_NAME, MissionRecord, MissionWriter
@@ -20,6 +19,7 @@ from clipswarm_gcs.mission.analysis import (closest_flown, lights_flown, plan_ti
 from clipswarm_gcs.mission.refly import recorded_plan, rehomed
 from clipswarm_gcs.mission.report import allowance_line, animate_record, errors_table, plot_record
 from clipswarm_gcs.planning.planner import plan_show
+from clipswarm_gcs.sitl.section import sitl_fleet_config
 
 OFFSET = 0.25  # metres vehicle 1 flies north of its setpoint
 
@@ -34,7 +34,7 @@ class StepClock:
 
 @pytest.fixture(scope="module")
 def plan():
-    fleet = FleetConfig.from_dict({
+    fleet = sitl_fleet_config({
         "sitl": {"count": 4, "spacing": 4.0},
         "show": {"origin": {"lat": 47.4, "lon": 8.5, "alt": 400}, "plane": "vertical", "center": [0, 8],
                  "altitude": 7, "size": 8, "hold": 2},
