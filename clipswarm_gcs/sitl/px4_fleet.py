@@ -4,7 +4,7 @@ Vehicle i of the fleet file is PX4 instance i, so its sysid and URL must be the 
 instance i (`px4.sitl_system_id`, `px4.sitl_api_port`); that is checked before anything starts.
 Each instance runs `<build>/bin/px4 -i <i> -d <build>/etc` in its own working directory
 `instance_<i>` (PX4 keeps its parameters and logs there; its stdout and stderr go to out.log and
-err.log), booting at its home through PX4_HOME_LAT/LON/ALT. The instances run in sessions of
+err.log), booting at its home through PX4_HOME_LAT/LON/ALT. The instances run in process groups of
 their own, so a Ctrl-C meant for the ground station does not kill vehicles in flight; they are
 stopped by their PIDs only (SIGINT, then SIGKILL for any that outlive the grace time), never by
 name: other PX4 processes on the machine are left alone.
