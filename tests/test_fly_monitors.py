@@ -99,3 +99,16 @@ def test_past_the_tracking_allowance_is_said_once_per_vehicle_and_is_no_fault():
     states[3].error_m = 1.2
     dog.check(0.5)
     assert [e[1] for e in heard.events] == [2, 3]
+
+
+def test_a_vehicle_that_did_not_do_as_told_says_what_it_was_doing():
+    s = VehicleState(sysid=3, name="drone-3", mode="TAKEOFF", armed=True, ned=(0.1, 0.0, -0.3),
+                     vel=(0.0, 0.0, -0.05))
+    for text in ("Takeoff detected", "Preflight Fail: ekf2 missing data", "Disarmed by auto preflight disarming",
+                 "Armed by external command"):
+        s.status_texts.append(text)
+    doing = s.doing()
+    assert doing.startswith("mode TAKEOFF, armed, 0.3 m up, climbing 0.05 m/s; it last said: ")
+    assert '"Armed by external command"' in doing and '"Takeoff detected"' not in doing  # the last three
+    assert VehicleState(sysid=1, name="drone-1").doing() == ("mode UNKNOWN, disarmed, no position; "
+                                                             "it last said: nothing")

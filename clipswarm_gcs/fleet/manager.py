@@ -371,7 +371,8 @@ class FleetManager:
             low = [v for v in vs if not up(v)]
             return FaultEvent(Fault.TAKEOFF_FAILED, low[0].sysid,
                               f"{len(low)} vehicle(s) not at take-off height after "
-                              f"{self.options.takeoff_timeout_s:g} s")
+                              f"{self.options.takeoff_timeout_s:g} s; {low[0].state.name} "
+                              f"(asked for {altitudes[low[0].sysid]:.1f} m): {low[0].state.doing()}")
 
         await self._wait(lambda: all(up(v) for v in vs), self.options.takeoff_timeout_s, slowest)
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+from collections import deque
 from collections.abc import AsyncIterator, Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -27,7 +28,8 @@ from clipswarm_gcs.colour import Colour
 from clipswarm_gcs.fleet.events import FlightSink
 from clipswarm_gcs.px4 import AUTOPILOT_COMPONENT_ID
 
-
+STATUS_TEXTS_KEPT = 3
+"""Status texts a vehicle's state keeps: enough to say why a command it took did nothing."""
 RESEND_UNANSWERED = 2
 """A command that goes unanswered is sent again this many times, while the vehicle is still heard from.
 On a lossy link all of MAVSDK's own tries go missing now and then (20 % loss each way: about 5 % of
@@ -78,9 +80,20 @@ class VehicleState:
     error_m: float | None = None  # distance from the last setpoint
     light: Colour | None = None  # the light colour the vehicle last acknowledged (None: never set)
     faults: list[str] = field(default_factory=list)
+    status_texts: deque[str] = field(default_factory=lambda: deque(maxlen=STATUS_TEXTS_KEPT))
+    """The vehicle's last status texts: what PX4 said of a command it took and did not carry out."""
 
     def link_age(self, now: float) -> float:
         return now - self.last_heard
+
+    def doing(self) -> str:
+        """What the vehicle was doing, in one phrase: mode, armed, height over home, climb rate, and what PX4
+        last said (a fault line that names a vehicle which did not do as told ends with this)."""
+        height = "no position" if self.ned is None else f"{-self.ned[2]:.1f} m up"
+        climb = "" if self.vel is None else f", climbing {-self.vel[2]:.2f} m/s"
+        said = "; ".join(f'"{t}"' for t in self.status_texts) or "nothing"
+        return (f"mode {self.mode}, {'armed' if self.armed else 'disarmed'}, {height}{climb}; "
+                f"it last said: {said}")
 
     @property
     def airborne(self) -> bool:
@@ -255,6 +268,7 @@ class Vehicle:
 
     def _on_status_text(self, st: Any) -> None:
         self._feed.event("statustext", sysid=self.sysid, severity=st.type.name, text=st.text)
+        self.state.status_texts.append(st.text)
 
     def _on_link(self, connected: bool) -> None:
         # Not a sign of life: MAVSDK reports the loss itself, 3 s after the last heartbeat.
