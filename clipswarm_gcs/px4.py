@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import Enum, IntEnum
 
-from clipswarm_gcs.frames import GeoPoint
 
 # --- SITL port and id layout (ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink) ---
 
@@ -35,8 +34,10 @@ id alone, and a system id is one byte where 0 is broadcast and 255 is by convent
 station's own (QGroundControl's). A fake fleet is as large, its vehicles told apart the same way;
 larger generated fleets are for planning only (their ids repeat, so they cannot fly)."""
 
-SITL_HOME = GeoPoint(47.397742, 8.545594, 488.0)
-"""PX4 SITL's default home (PX4_HOME_LAT/LON/ALT), altitude in metres above mean sea level."""
+SITL_HOME: tuple[float, float, float] = (47.397742, 8.545594, 488.0)
+"""PX4 SITL's default home (PX4_HOME_LAT/LON/ALT): latitude, longitude (degrees) and metres above mean sea
+level; `frames.GeoPoint(*SITL_HOME)` where a point is wanted. Numbers, so that reading PX4's constants
+(the command line does, for its defaults) loads no numpy or pydantic."""
 
 
 def sitl_system_id(instance: int) -> int:

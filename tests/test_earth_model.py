@@ -7,12 +7,13 @@ import numpy as np
 import pytest
 
 from clipswarm_gcs import px4
+from clipswarm_gcs.frames import GeoPoint
 from clipswarm_gcs.fleet.preflight import start_of
 from clipswarm_gcs.fleet.vehicle import VehicleState
 from clipswarm_gcs.fleet_file import FleetConfig
 from clipswarm_gcs.sitl.fake.autopilot import FakeAutopilot
 
-ORIGIN = px4.SITL_HOME
+ORIGIN = GeoPoint(*px4.SITL_HOME)
 MM = 1e-3
 KM_OUT = [(1000.0, 0.0), (0.0, 1000.0), (-600.0, 800.0), (707.1, -707.1)]
 """(north, east) of points 1 km from the show origin, every way round."""

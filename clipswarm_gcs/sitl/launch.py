@@ -11,6 +11,7 @@ from __future__ import annotations
 from urllib.parse import urlsplit
 
 from clipswarm_gcs import px4
+from clipswarm_gcs.frames import GeoPoint
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.fleet_file import FleetConfig, url_port
 from clipswarm_gcs.sitl.fake.faults import Faults
@@ -42,4 +43,4 @@ def fake_fleet(config: FleetConfig) -> FakeFleet:
                                      faults=faults.get(v.sysid, Faults()), params=section.params))
         except ValueError as err:
             raise UserError(f"sitl section: {err}".replace("\n", " ")) from None
-    return FakeFleet(specs, origin=config.show.origin or px4.SITL_HOME, seed=section.seed)
+    return FakeFleet(specs, origin=config.show.origin or GeoPoint(*px4.SITL_HOME), seed=section.seed)

@@ -21,6 +21,7 @@ from pydantic import (BaseModel, ConfigDict, Discriminator, Field, PositiveFloat
                       ValidationError)
 
 from clipswarm_gcs import px4
+from clipswarm_gcs.frames import GeoPoint
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.fleet_file import TRACKED_LIMITS, FleetConfig, Home, Vehicle, describe_error
 from clipswarm_gcs.sitl.fake.faults import ALL, Faults, assign_faults
@@ -156,4 +157,4 @@ def grid_fleet(count: int, **sections: Any) -> FleetConfig:
 def demo_fleet() -> FleetConfig:
     """The built-in fleet for demos and `plan` without --fleet: what sitl/fleet-fake.yaml holds
     (8 fake vehicles on a 7.5 m grid, the show frame anchored at PX4 SITL's default home)."""
-    return grid_fleet(DEMO_FLEET_SIZE, show={"origin": px4.SITL_HOME}, limits=dict(TRACKED_LIMITS))
+    return grid_fleet(DEMO_FLEET_SIZE, show={"origin": GeoPoint(*px4.SITL_HOME)}, limits=dict(TRACKED_LIMITS))

@@ -195,7 +195,7 @@ class FakeFleet:
     `clock` is the fleet's time source (fault times count from when it opens).
     """
 
-    def __init__(self, specs: Sequence[VehicleSpec], *, origin: GeoPoint = SITL_HOME, clock: Clock | None = None,
+    def __init__(self, specs: Sequence[VehicleSpec], *, origin: GeoPoint = GeoPoint(*SITL_HOME), clock: Clock | None = None,
                  seed: int = 0, host: str = LOOPBACK, tick_hz: float = DEFAULT_TICK_HZ) -> None:
         sysids = [s.sysid for s in specs]
         if not specs:
