@@ -32,7 +32,7 @@ Use from a program or test::
   foreground until Ctrl-C/SIGTERM. Fault times count from open.
 - `Faults`: link_lost_at/link_back_at, packet_loss_pct, refuse_arming,
   refuse_offboard, ack_delay_s, gps_lost_at/gps_back_at, battery_pct.
-- `free_udp_ports(n)`: ports the OS says are free, so tests never clash with a
+- `free_udp_ports(n)`: free ports from a block of its own, so tests never clash with a
   real SITL or each other. `fleet.vehicle(sysid).set_faults(Faults(...))`
   changes faults while flying (e.g. a link loss from `fleet.now()` + 1 s).
 - `FakeAutopilot` (one vehicle, MAVLink side) and `Commander` (its PX4 logic,

@@ -16,13 +16,17 @@ told apart by target_system), as on PX4's shared port past 10 instances.
 from __future__ import annotations
 
 import asyncio
+import fcntl
+import itertools
 import logging
 import signal
 import socket
+import tempfile
 import threading
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from pymavlink.dialects.v20 import common as mavlink
@@ -95,16 +99,58 @@ def sitl_specs(count: int, *, port_base: int = API_PORT_BASE, bind_base: int = A
                         faults=(faults or {}).get(s.sysid, Faults()), params=dict(params or {})) for s in slots]
 
 
+TEST_PORTS = range(20000, 32768)
+"""Where `free_udp_ports` picks: below Linux's ephemeral range (32768-60999), where sockets bound to
+port 0 land, and above PX4 SITL's ports (14540-14589, 18570)."""
+TEST_PORT_BLOCK = 256
+"""Ports one process picks from, in turn: a flight takes a few, so a port comes round again only
+long after the test that used it is gone."""
+_block: Iterator[int] | None = None
+
+
 def free_udp_ports(count: int, host: str = LOOPBACK) -> list[int]:
-    """`count` distinct UDP ports that are free now, picked by the OS (keeps tests off real SITL ports)."""
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(count)]
+    """`count` distinct UDP ports that are free now, for tests (keeps them off real SITL ports).
+
+    A port is free between this pick and its user's bind, which may be seconds later in another
+    process (MAVSDK's udpin). So that no one else takes it meanwhile, each process picks from its
+    own block of `TEST_PORTS` (held by a lock file, so test workers and test runs side by side
+    never share one), which the OS never hands to a socket bound to port 0."""
+    global _block
+    if _block is None:
+        _block = _own_port_block()
+    candidates = itertools.islice(_block, TEST_PORT_BLOCK)
+    socks: list[socket.socket] = []
     try:
-        for sock in socks:
-            sock.bind((host, 0))
+        while len(socks) < count:
+            port = next(candidates, None)
+            if port is None:
+                raise OSError(f"fewer than {count} free UDP ports in this process's block of {TEST_PORT_BLOCK}")
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                sock.bind((host, port))
+            except OSError:
+                sock.close()  # taken by something else: the next one
+                continue
+            socks.append(sock)
         return [sock.getsockname()[1] for sock in socks]
     finally:
         for sock in socks:
             sock.close()
+
+
+def _own_port_block() -> Iterator[int]:
+    """The ports of the first block of `TEST_PORTS` that no other live process holds, in turn, endlessly."""
+    for k in range(len(TEST_PORTS) // TEST_PORT_BLOCK):
+        lock = open(Path(tempfile.gettempdir()) / f"clipswarm-gcs-udp-ports-{k}.lock", "a")
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            lock.close()
+            continue
+        first = TEST_PORTS.start + k * TEST_PORT_BLOCK
+        with lock:  # held as long as this process may pick (the lock goes with the process)
+            yield from itertools.cycle(range(first, first + TEST_PORT_BLOCK))
+    raise OSError(f"every block of UDP test ports {TEST_PORTS.start}-{TEST_PORTS.stop - 1} is held by another process")
 
 
 @dataclass(frozen=True)
