@@ -10,6 +10,7 @@ CONSTRAINTS ?= constraints.txt
 NEXT        := .venv-next
 CHROMIUM    := /usr/bin/chromium
 SUDO        := $(if $(filter 0,$(shell id -u)),,sudo)
+TEST_WORKERS ?= 4
 
 MDI_NPM     := @mdi/svg@7.4.47
 FONT        := /usr/share/fonts/truetype/dejavu/DejaVuSans-Bold.ttf
@@ -26,8 +27,11 @@ $(STAMP): pyproject.toml $(CONSTRAINTS)
 demo: $(STAMP)
 	$(BIN)/clipswarm-gcs fly "a diamond" --fleet sitl/fleet-fake.yaml
 
+# The suite on TEST_WORKERS processes (pytest-xdist): the flights mostly wait on real time, so more
+# workers than cores pay. The tests of one shared flight stay on one worker (xdist_group, loadgroup);
+# each worker takes UDP ports from a block of its own. The slowest tests are listed at the end.
 test: $(STAMP) $(CHROMIUM) $(FONT)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup --durations=15
 
 # The bundled scorer's training sources (scripts/train_shape_clip.py): the `train` extra, Material Design's
 # aliases and tags (npm, into .train/), DejaVu Sans Bold for letters and digits (Debian).

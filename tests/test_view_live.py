@@ -14,6 +14,7 @@ from view_support import Running, browser_page, needs_browser
 
 
 @needs_browser
+@pytest.mark.flight
 def test_fly_view_shows_the_fleet_as_it_flies(tmp_path):
     fleet = write_fleet(tmp_path / "fleet.yaml", 5, hold=4.0)
     missions = tmp_path / "missions"

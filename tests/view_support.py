@@ -1,6 +1,6 @@
 """A real browser for the view's tests: Debian's Chromium, headless, driven by playwright.
 
-`make test` installs Chromium (apt); the tests skip, saying so, where it is missing.
+`make test` installs Chromium (apt); the tests (marked `browser`) skip, saying so, where it is missing.
 The page draws on a 2D canvas, so it needs no GPU or WebGL.
 """
 
@@ -13,15 +13,20 @@ import signal
 import subprocess
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
 import pytest
 
 CHROMIUM = os.environ.get("CLIPSWARM_CHROMIUM") or shutil.which("chromium") or shutil.which("chromium-browser")
-needs_browser = pytest.mark.skipif(CHROMIUM is None, reason="no chromium: `make test` installs Debian's package")
 URL = re.compile(r"view: (http://\S+)")
+
+
+def needs_browser(test: Callable[..., None]) -> Callable[..., None]:
+    """A test that drives Chromium: marked `browser`, and skipped, saying so, where there is none."""
+    skip = pytest.mark.skipif(CHROMIUM is None, reason="no chromium: `make test` installs Debian's package")
+    return pytest.mark.browser(skip(test))
 
 
 @contextmanager
