@@ -5,10 +5,10 @@ from __future__ import annotations
 import json
 import math
 import os
-import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -78,19 +78,18 @@ def run_cli(*args: str, timeout: float = 180.0) -> subprocess.CompletedProcess[s
                           env={**os.environ, "COLUMNS": "160"})
 
 
-def run_cli_and_signal(args: list[str], missions: Path, when: str, timeout: float = 180.0
-                       ) -> tuple[subprocess.CompletedProcess[str], float]:
-    """Start the CLI, send it SIGINT once its record reports phase `when`; returns the result."""
+def run_cli_at_phase(args: list[str], missions: Path, when: str, act: Callable[[subprocess.Popen[str]], None],
+                     timeout: float = 180.0) -> subprocess.CompletedProcess[str]:
+    """Start the CLI, `act` on it once its record reports phase `when` (a flight's event, not a time),
+    and wait for it to end; it is never left running."""
     proc = subprocess.Popen(cli(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "COLUMNS": "160"})
-    sent_at = float("nan")
     try:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline and proc.poll() is None:
             records = list(missions.glob("*/record.jsonl"))
             if records and f'"phase":"{when}"' in records[0].read_text():
-                proc.send_signal(signal.SIGINT)
-                sent_at = time.monotonic()
+                act(proc)
                 break
             time.sleep(0.1)
         out, err = proc.communicate(timeout=max(1.0, deadline - time.monotonic()))
@@ -98,7 +97,7 @@ def run_cli_and_signal(args: list[str], missions: Path, when: str, timeout: floa
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err), sent_at
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
 
 
 def only_record(missions: Path) -> MissionRecord:

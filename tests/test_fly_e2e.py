@@ -16,6 +16,9 @@ from clipswarm_gcs.planning.types import Plan
 SEARCH = ["--budget", "120"]
 SHOW_SIZE = 10.0  # metres; the search keeps its points far enough apart (2 m + 2 x 1 m tracking) for this size
 
+one_flight = pytest.mark.xdist_group("fly_e2e")
+"""The tests of the one flight below stay on one test worker, so that it flies once."""
+
 
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
@@ -28,6 +31,8 @@ def flown(tmp_path_factory):
     return result, fleet, missions, tmp
 
 
+@pytest.mark.flight
+@one_flight
 def test_flies_the_diamond_and_lands_everyone(flown):
     result, fleet, missions, _ = flown
     rec = completed_flight(result, missions)
@@ -54,6 +59,8 @@ def test_flies_the_diamond_and_lands_everyone(flown):
     assert (rec.path.parent / "plan.json").is_file() and (rec.path.parent / "skybrush.zip").is_file()
 
 
+@pytest.mark.flight
+@one_flight
 def test_record_is_complete(flown):
     _, fleet, missions, _ = flown
     rec = only_record(missions)
@@ -76,6 +83,8 @@ def test_record_is_complete(flown):
     assert phases[-3:] == ["descend", "settling", "landing"]
 
 
+@pytest.mark.flight
+@one_flight
 def test_replay_reports_the_tracking_errors_and_draws(flown):
     _, _, missions, tmp = flown
     rec = only_record(missions)
@@ -83,7 +92,9 @@ def test_replay_reports_the_tracking_errors_and_draws(flown):
     result = run_cli("replay", str(rec.path.parent), "--animate", str(gif), "--fps", "4")
     assert result.returncode == 0, result.stderr[-3000:]
     assert "tracking error" in result.stderr and "outcome completed" in result.stderr
-    for e in tracking_errors(rec):
+    errors = tracking_errors(rec)
+    assert sorted(e.sysid for e in errors) == [1, 2, 3, 4, 5]
+    for e in errors:
         assert f"{e.mean_m:.3f}" in result.stderr and f"{e.max_m:.3f}" in result.stderr
     assert "touchdown m" in result.stderr
     flown = closest_flown(rec)
@@ -94,6 +105,8 @@ def test_replay_reports_the_tracking_errors_and_draws(flown):
     assert gif.read_bytes()[:6] == b"GIF89a"
 
 
+@pytest.mark.flight
+@one_flight
 def test_record_cut_mid_file_replays_up_to_the_cut(flown):
     _, _, missions, tmp = flown
     full = only_record(missions)
@@ -107,10 +120,14 @@ def test_record_cut_mid_file_replays_up_to_the_cut(flown):
     result = run_cli("replay", str(cut_dir))
     assert result.returncode == 0, result.stderr[-3000:]
     assert "cut off" in result.stderr and "tracking error" in result.stderr
-    for e in tracking_errors(cut):
+    errors = tracking_errors(cut)
+    assert sorted(e.sysid for e in errors) == [1, 2, 3, 4, 5]
+    for e in errors:
         assert math.isfinite(e.mean_m) and f"{e.max_m:.3f}" in result.stderr
 
 
+@pytest.mark.flight
+@one_flight
 def test_replay_fly_flies_the_recorded_setpoints_again(flown):
     _, fleet, missions, tmp = flown
     rec = only_record(missions)
@@ -121,9 +138,10 @@ def test_replay_fly_flies_the_recorded_setpoints_again(flown):
     second = only_record(again)
     assert second.end["outcome"] == "completed"
     assert second.header["meta"]["replay_of"] == str(rec.path)
-    first_errors = {e.sysid: e for e in tracking_errors(rec)}
-    for e in tracking_errors(second):
-        assert e.max_m < 1.5 and e.sysid in first_errors
+    errors = tracking_errors(second)
+    assert sorted(e.sysid for e in errors) == sorted(e.sysid for e in tracking_errors(rec)) == [1, 2, 3, 4, 5]
+    for e in errors:
+        assert e.max_m < 1.5, e
     # the same path in the show frame: the re-flown setpoints span the same plan times
     sp1, sp2 = rec.setpoints[1], second.setpoints[1]
     assert abs((sp2[-1, 0] - sp2[0, 0]) - (sp1[-1, 0] - sp1[0, 0])) < 2.0
@@ -145,6 +163,7 @@ def test_dry_run_plans_and_exports_without_connecting(tmp_path):
     assert "nothing connected" in result.stderr
 
 
+@pytest.mark.flight
 def test_vehicles_that_wander_as_px4_sitl_does_still_fly_the_show_apart_and_land_home(tmp_path):
     """Every fake vehicle hovers off its setpoints as PX4 SITL does (0.34 m mean): the show still
     completes, the tracking allowance keeps every pair apart, each lands near its home."""

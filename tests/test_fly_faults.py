@@ -1,26 +1,32 @@
 """Faults in flight: the fleet policy runs, nobody else is put at risk, the record says what happened.
 
 Each test flies five fake vehicles through the real CLI with a hand-made diamond (no
-search), the fault set in the fleet file's `sitl.faults` (times count from the fake
-fleet's start, so a link loss at 11 s falls between take-off and landing).
+search), the fault set in the fleet file's `sitl.faults`, or, for a fault that must strike
+at a point of the flight, by the test on a fake fleet of its own when the record reaches
+that phase (never at a time: how far a flight is after so many seconds depends on the
+machine's load).
 """
 
 from __future__ import annotations
 
 import signal
+from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 from fly_support import FAST_PX4, ORIGIN, diamond_file, ever, last_value, min_separation_flown, only_record, \
-    run_cli, run_cli_and_signal, write_fleet
+    run_cli, run_cli_at_phase, write_fleet
 
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.mission.replay import closest_flown, tracking_errors
 from clipswarm_gcs.sim import FakeFleet, VehicleSpec
 from clipswarm_gcs.sim.geo import GeoPoint
 
+pytestmark = pytest.mark.flight
+
 SYSIDS = [1, 2, 3, 4, 5]
+ORIGIN_POINT = GeoPoint(ORIGIN["lat"], ORIGIN["lon"], ORIGIN["alt"])
 
 
 @pytest.fixture
@@ -48,9 +54,29 @@ def assert_others_down_safely(rec, others):
     assert min_separation_flown(rec) > 1.5
 
 
+def fake_vehicles(fleet: Path, params: dict[int, dict[str, float]] | None = None) -> list[VehicleSpec]:
+    """The fake vehicles of a fleet file written without a `sitl` section: each on its port and home,
+    with the quick take-off and landing and its own `params`."""
+    return [VehicleSpec(sysid=v["sysid"], gcs_port=int(v["url"].rsplit(":", 1)[1]),
+                        home_offset_m=(v["home"]["north"], v["home"]["east"]),
+                        params={**FAST_PX4, **(params or {}).get(v["sysid"], {})})
+            for v in yaml.safe_load(fleet.read_text())["vehicles"]]
+
+
 def test_link_lost_mid_flight(tmp_path, formation):
-    result, rec = fly(tmp_path, formation, {3: {"link_lost_at": 11.0}})
+    """drone-3's link goes silent as the transit begins, all five in the air."""
+    fleet = write_fleet(tmp_path / "fleet.yaml", 5, sitl=False)
+    missions = tmp_path / "missions"
+    args = ["fly", "a diamond", "--fleet", str(fleet), "--formation", str(formation), "--missions", str(missions),
+            "--no-live"]
+    with FakeFleet(fake_vehicles(fleet), origin=ORIGIN_POINT) as fake:
+        def lose_link(_):
+            three = fake.vehicle(3)
+            three.set_faults(three.faults.model_copy(update={"link_lost_at": fake.now()}))
+
+        result = run_cli_at_phase(args, missions, "transit", lose_link)
     assert result.returncode == 3, result.stderr[-3000:]
+    rec = only_record(missions)
     assert rec.end["outcome"] == "aborted"
     lost = rec.events_of("link_lost")
     assert [e["sysid"] for e in lost] == [3]
@@ -102,7 +128,9 @@ def test_twenty_percent_packet_loss_still_flies_the_show(tmp_path, formation):
     result, rec = fly(tmp_path, formation, {"*": {"packet_loss_pct": 20.0}})
     assert result.returncode == 0, result.stderr[-3000:]
     assert rec.end["outcome"] == "completed" and not policy_events(rec)
-    for e in tracking_errors(rec):
+    errors = tracking_errors(rec)
+    assert sorted(e.sysid for e in errors) == SYSIDS
+    for e in errors:
         assert e.hold_end_m < 0.5, e
     assert_others_down_safely(rec, SYSIDS)
 
@@ -112,7 +140,7 @@ def test_ctrl_c_mid_flight_holds_then_lands_everyone(tmp_path, formation):
     missions = tmp_path / "missions"
     args = ["fly", "a diamond", "--fleet", str(fleet), "--formation", str(formation), "--missions", str(missions),
             "--no-live"]
-    result, _ = run_cli_and_signal(args, missions, when="hold")
+    result = run_cli_at_phase(args, missions, "hold", lambda proc: proc.send_signal(signal.SIGINT))
     assert result.returncode == 130, result.stderr[-3000:]
     rec = only_record(missions)
     assert rec.end["outcome"] == "interrupted"
@@ -134,9 +162,8 @@ def test_a_system_not_in_the_fleet_file_is_never_commanded(tmp_path, formation):
     fleet.write_text(yaml.safe_dump(data, sort_keys=False))
     homes = [(v["sysid"], v["home"]["north"], v["home"]["east"]) for v in data["vehicles"]] + [(7, -10.0, -10.0)]
     specs = [VehicleSpec(sysid=s, gcs_port=port, home_offset_m=(n, e), params=FAST_PX4) for s, n, e in homes]
-    origin = GeoPoint(ORIGIN["lat"], ORIGIN["lon"], ORIGIN["alt"])
     missions = tmp_path / "missions"
-    with FakeFleet(specs, origin=origin) as fake:
+    with FakeFleet(specs, origin=ORIGIN_POINT) as fake:
         result = run_cli("fly", "a diamond", "--fleet", str(fleet), "--formation",
                          str(diamond_file(tmp_path / "d3.json", 3)), "--missions", str(missions), "--no-live")
         stranger = fake.vehicle(7)
@@ -153,14 +180,9 @@ def test_a_system_not_in_the_fleet_file_is_never_commanded(tmp_path, formation):
 def test_vehicle_off_its_trajectory_lands_the_others_hold_then_land(tmp_path, formation):
     """drone-3 is capped at 0.6 m/s sideways (MPC_XY_VEL_MAX), so it falls behind in the transit."""
     fleet = write_fleet(tmp_path / "fleet.yaml", 5, sitl=False)
-    data = yaml.safe_load(fleet.read_text())
-    origin = GeoPoint(ORIGIN["lat"], ORIGIN["lon"], ORIGIN["alt"])
-    specs = [VehicleSpec(sysid=v["sysid"], gcs_port=int(v["url"].rsplit(":", 1)[1]),
-                         home_offset_m=(v["home"]["north"], v["home"]["east"]),
-                         params={**FAST_PX4, **({"MPC_XY_VEL_MAX": 0.6} if v["sysid"] == 3 else {})})
-             for v in data["vehicles"]]
+    specs = fake_vehicles(fleet, {3: {"MPC_XY_VEL_MAX": 0.6}})
     missions = tmp_path / "missions"
-    with FakeFleet(specs, origin=origin):
+    with FakeFleet(specs, origin=ORIGIN_POINT):
         result = run_cli("fly", "a diamond", "--fleet", str(fleet), "--formation", str(formation),
                          "--missions", str(missions), "--no-live", "--max-deviation", "1.5")
     assert result.returncode == 3, result.stderr[-3000:]

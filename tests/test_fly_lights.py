@@ -23,28 +23,43 @@ class Feed:
 
 
 class Vehicle:
-    """Answers each command after `delay` seconds; refuses the lights of the colours in `refuse`."""
+    """Answers each command at once, or, if `held`, only when the test lets it (`answer`); refuses the
+    lights of the colours in `refuse`. No wall clock: what was out when is the test's to say."""
 
-    def __init__(self, sysid: int, delay: float = 0.0, refuse: tuple[Colour, ...] = ()) -> None:
-        self.sysid, self.delay, self.refuse = sysid, delay, refuse
+    def __init__(self, sysid: int, held: bool = False, refuse: tuple[Colour, ...] = ()) -> None:
+        self.sysid, self.refuse = sysid, refuse
         self.state = VehicleState(sysid, f"drone-{sysid}")
         self.sent: list[Colour] = []
+        self._gate = asyncio.Event()
+        if not held:
+            self._gate.set()
 
     async def command_long(self, name: str, fields: dict) -> None:
         assert name == "light" and fields["command"] == 187 and fields["param7"] == 0.0
         colour = next(c for c in (NEUTRAL, RED, GREEN, BLUE) if light_command(c) == fields)
         self.sent.append(colour)
-        await asyncio.sleep(self.delay)
+        await self._gate.wait()
         if colour in self.refuse:
             raise CommandFailed(self.sysid, "light", "DENIED")
 
+    def answer(self) -> None:
+        """From now on every command is answered at once (the one out, and the next)."""
+        self._gate.set()
+
+
+async def settled() -> None:
+    """Let every task that can run, run: the lights' task and the sends it starts take a few loop turns."""
+    for _ in range(20):
+        await asyncio.sleep(0)
+
 
 def run_with(lights: Lights, steps) -> None:
+    """Each step, then the loop settled, with the lights' task running throughout."""
     async def scenario() -> None:
         task = asyncio.create_task(lights.run())
         for step in steps:
             step()
-            await asyncio.sleep(0.05)
+            await settled()
         task.cancel()
         await asyncio.gather(task, return_exceptions=True)
 
@@ -67,11 +82,12 @@ def test_a_light_goes_once_per_change_and_is_told_when_acknowledged():
 
 @pytest.mark.timeout(10)
 def test_changes_while_a_light_is_out_leave_only_the_latest_to_send():
-    slow, feed = Vehicle(1, delay=0.12), Feed()
+    slow, feed = Vehicle(1, held=True), Feed()
     lights = Lights([slow], feed)
     run_with(lights, [lambda: lights.want([1], RED), lambda: lights.want([1], GREEN),
-                      lambda: lights.want([1], BLUE), lambda: None, lambda: None, lambda: None])
+                      lambda: lights.want([1], BLUE), lambda: None, slow.answer, lambda: None])
     assert slow.sent == [RED, BLUE]  # green was wanted only while red was out
+    assert [(what, d["name"]) for what, _, d in feed.events] == [("light", "red"), ("light", "blue")]
 
 
 @pytest.mark.timeout(10)

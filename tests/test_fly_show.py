@@ -38,6 +38,9 @@ def formation_args(folder) -> list[str]:
 def hold_windows(plan: Plan) -> list[tuple[int, float, float]]:
     return [(p.formation, p.t_start, p.t_end) for p in plan.phases if p.name == "hold"]
 
+one_flight = pytest.mark.xdist_group("fly_show")
+"""The tests of the one flight below stay on one test worker, so that it flies once."""
+
 
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
@@ -49,6 +52,8 @@ def flown(tmp_path_factory):
     return result, fleet, missions, tmp
 
 
+@pytest.mark.flight
+@one_flight
 def test_three_formations_fly_in_order_and_land(flown):
     result, _, missions, _ = flown
     rec = completed_flight(result, missions)
@@ -67,6 +72,8 @@ def test_three_formations_fly_in_order_and_land(flown):
     assert sorted(e.sysid for e in errors) == [1, 2, 3, 4] and max(e.hold_end_m for e in errors) < 0.5
 
 
+@pytest.mark.flight
+@one_flight
 def test_skybrush_csv_carries_the_three_colours_in_their_holds(flown):
     _, _, missions, _ = flown
     folder = only_record(missions).path.parent
@@ -79,6 +86,8 @@ def test_skybrush_csv_carries_the_three_colours_in_their_holds(flown):
             assert inside.any() and (colours[inside] == SHOW[k][2].rgb).all()
 
 
+@pytest.mark.flight
+@one_flight
 def test_every_vehicle_showed_each_formations_colour_during_its_hold(flown):
     _, _, missions, _ = flown
     rec = only_record(missions)
@@ -96,6 +105,8 @@ def test_every_vehicle_showed_each_formations_colour_during_its_hold(flown):
         assert [n for n in names if n != NEUTRAL.name] == ["red", "green", "blue"]  # one change each, in order
 
 
+@pytest.mark.flight
+@one_flight
 def test_replay_and_replay_fly_take_the_show_as_one_mission(flown):
     _, fleet, missions, tmp = flown
     rec = only_record(missions)
@@ -109,7 +120,9 @@ def test_replay_and_replay_fly_take_the_show_as_one_mission(flown):
                      "--no-live", timeout=300)
     second = completed_flight(result, again)
     assert [k for k, _, _ in hold_windows(Plan.from_dict(second.plan))] == [0, 1, 2]
-    for changes in lights_shown(second).values():
+    shown = lights_shown(second)
+    assert sorted(shown) == [1, 2, 3, 4]
+    for changes in shown.values():
         assert [c.name for _, c in changes if c != NEUTRAL] == ["red", "green", "blue"]
 
 

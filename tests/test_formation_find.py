@@ -25,6 +25,7 @@ from clipswarm_gcs.formation.polish import SHIFTS, LayoutChoice
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers.iou import IouScorer
 from clipswarm_gcs.formation.search import search
+from clipswarm_gcs.formation.shapes import PREDEFINED
 from clipswarm_gcs.formation.start import initial_population, random_formations
 from clipswarm_gcs.formation.types import Formation
 
@@ -107,14 +108,19 @@ def test_each_formation_found_gets_its_colour():
 
 
 @pytest.mark.parametrize("warm_start", ["none", "paper", "extended"])
-def test_no_warm_start_starts_from_uniform_formations_only(warm_start):
-    """One iteration returns the best of the first population: with no warm start one of the seed's
-    uniform formations, with one the as-is triangle, which beats every scatter."""
+def test_one_iteration_returns_the_best_of_the_first_population_with_or_without_a_warm_start(warm_start):
+    """With no warm start the first population is uniform formations only, and the best is one of the
+    seed's; with one, the best is one of the warm start's triangles, which beat every scatter."""
     params = SearchParams(warm_start=warm_start, iterations=1, **SMALL)
     [found] = find.find_formations(["a triangle"], QUIET, clip="iou", seed=3, iterations=1, warm_start=warm_start,
                                    layout="found", **SMALL)
-    start = random_formations(np.random.default_rng(3), params.population, params.robots)
-    assert any(np.array_equal(found.positions, f) for f in start) == (warm_start == "none")
+    uniform = random_formations(np.random.default_rng(3), params.population, params.robots)
+    first = initial_population(np.random.default_rng(3), params.population, params.robots, warm_start)
+    (k,) = [k for k, f in enumerate(first) if np.array_equal(found.positions, f)]
+    from_warm_start = not np.array_equal(first[k], uniform[k])
+    assert from_warm_start == (warm_start != "none")
+    if from_warm_start:
+        assert PREDEFINED[k % len(PREDEFINED)] == "triangle"
     assert found.params["warm_start"] == warm_start
 
 

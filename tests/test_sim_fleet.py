@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 from collections import Counter
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -39,11 +40,28 @@ class RawGcs:
                 got.extend(self.parser.parse_buffer(self.sock.recv(65535)) or [])
         return got
 
+    def read_until(self, done: Callable[[list], bool], timeout: float = 10.0) -> list:
+        """What arrives until `done(what arrived)`: waits for messages, not for a time (a loaded machine
+        sends them late); fails after `timeout`."""
+        got, deadline = [], time.monotonic() + timeout
+        while not done(got):
+            assert time.monotonic() < deadline, f"not seen within {timeout} s: {[m.get_type() for m in got][-20:]}"
+            got.extend(self.read(0.05))
+        return got
+
     def send(self, to: tuple[str, int], msg=None, raw: bytes | None = None) -> None:
         self.sock.sendto(raw if raw is not None else msg.pack(self.mav), to)
 
     def close(self) -> None:
         self.sock.close()
+
+
+def heartbeat_in(got: list) -> bool:
+    return any(m.get_type() == "HEARTBEAT" for m in got)
+
+
+def ack_in(got: list) -> bool:
+    return any(m.get_type() == "COMMAND_ACK" for m in got)
 
 
 @pytest.fixture
@@ -88,7 +106,7 @@ def test_each_vehicle_streams_to_its_port_from_its_own_socket():
     try:
         specs = [VehicleSpec(sysid=1, gcs_port=gcs_a.port), VehicleSpec(sysid=2, gcs_port=gcs_b.port)]
         with FakeFleet(specs) as fleet:
-            a, b = gcs_a.read(1.2), gcs_b.read(0.1)
+            a, b = gcs_a.read_until(heartbeat_in), gcs_b.read_until(heartbeat_in)
             assert {m.get_srcSystem() for m in a} == {1} and {m.get_srcSystem() for m in b} == {2}
             assert Counter(m.get_type() for m in a)["HEARTBEAT"] >= 1
             assert len({e.bind for e in fleet.endpoints}) == 2
@@ -103,8 +121,8 @@ def test_single_port_vehicles_share_a_socket_and_commands_reach_only_their_targe
         vehicle = fleet.endpoints[0].bind
         assert {e.bind for e in fleet.endpoints} == {vehicle}
         gcs.send(vehicle, gcs.mav.command_long_encode(2, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
-        got = gcs.read(1.2)
-        acks = [m for m in got if m.get_type() == "COMMAND_ACK"]
+        got = gcs.read_until(lambda got: ack_in(got) and {m.get_srcSystem() for m in got} == {1, 2, 3})
+        acks = [m for m in got + gcs.read(0.3) if m.get_type() == "COMMAND_ACK"]
         assert [(a.get_srcSystem(), a.result) for a in acks] == [(2, M.MAV_RESULT_ACCEPTED)]
         assert {m.get_srcSystem() for m in got} == {1, 2, 3}
         assert [fleet.vehicle(i).commander.armed for i in (1, 2, 3)] == [False, True, False]
@@ -121,11 +139,11 @@ def test_garbage_and_bad_commands_get_px4_answers_and_the_fleet_keeps_flying(gcs
         gcs.send(vehicle, gcs.mav.command_long_encode(1, 1, 31999, 0, 0, 0, 0, 0, 0, 0, 0))
         gcs.send(vehicle, gcs.mav.set_position_target_local_ned_encode(
             0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0x9F8, math.nan, 1e30, -math.inf, 0, 0, 0, 0, 0, 0, 0, 0))
-        acks = [m for m in gcs.read(0.5) if m.get_type() == "COMMAND_ACK"]
+        acks = [m for m in gcs.read_until(ack_in) + gcs.read(0.3) if m.get_type() == "COMMAND_ACK"]
         assert [(a.command, a.result) for a in acks] == [(31999, M.MAV_RESULT_UNSUPPORTED)]
         assert not fleet.vehicle(1).commander.armed and fleet.stats.errors == 0
         gcs.send(vehicle, raw=good)
-        acks = [m for m in gcs.read(0.5) if m.get_type() == "COMMAND_ACK"]
+        acks = [m for m in gcs.read_until(ack_in) if m.get_type() == "COMMAND_ACK"]
         assert [(a.command, a.result) for a in acks] == [(M.MAV_CMD_COMPONENT_ARM_DISARM, M.MAV_RESULT_ACCEPTED)]
 
 
@@ -134,7 +152,7 @@ def test_fault_times_count_from_fleet_start_on_the_injected_clock(gcs):
     specs = [VehicleSpec(sysid=1, gcs_port=gcs.port, faults=Faults(link_lost_at=5.0))]
     with FakeFleet(specs, clock=clock) as fleet:
         clock.advance(1.0)
-        assert gcs.read(0.3)  # fleet time 1 s: talking
+        assert gcs.read_until(bool)  # fleet time 1 s: talking
         clock.advance(4.0)
         gcs.read(0.1)
         assert fleet.now() == 5.0 and gcs.read(0.5) == []  # fleet time 5 s: link lost
@@ -175,5 +193,5 @@ def test_cli_starts_the_fleet_prints_its_ports_and_stops_on_ctrl_c(gcs):
 
 def test_mode_names_decode_from_heartbeats(gcs):
     with FakeFleet([VehicleSpec(sysid=1, gcs_port=gcs.port)]) as fleet:
-        heartbeat = next(m for m in gcs.read(1.2) if m.get_type() == "HEARTBEAT")
+        heartbeat = next(m for m in gcs.read_until(heartbeat_in) if m.get_type() == "HEARTBEAT")
         assert FlightMode.from_custom_mode(heartbeat.custom_mode) is fleet.vehicle(1).commander.mode
