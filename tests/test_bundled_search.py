@@ -1,4 +1,5 @@
-"""A short search with the bundled model, from uniform formations only, draws the triangle it is asked for."""
+"""Short searches with the bundled model draw the shape they are asked for: from uniform formations only, and
+shown the lights alone."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from clipswarm_gcs.formation.methods import race
 from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.scorers.bundled import load_bundled
 from clipswarm_gcs.formation.search import search
-from clipswarm_gcs.formation.shapes import SHAPES
+from clipswarm_gcs.formation.shapes import PREDEFINED, SHAPES
 from clipswarm_gcs.formation.start import random_formations
 from clipswarm_gcs.formation.judge import contour_ious
 
@@ -38,13 +39,18 @@ def test_short_search_from_a_random_start_draws_a_triangle(params, first, margin
     assert ious[TRIANGLE] >= start[:, TRIANGLE].max() + margin
 
 
-def test_a_search_shown_the_lights_alone_still_finds_the_shape():
-    """The lights drawing (dots with a glow, no contour line), with a warm start whose as-is triangle is all
-    robots on the outline: judged by the true shape's IoU, the search must end on a triangle."""
+@pytest.mark.parametrize("shape", PREDEFINED)
+def test_a_search_shown_the_lights_alone_ends_on_the_shape_asked_for(shape):
+    """The lights drawing (dots with a glow, no contour line), from the paper's warm start, which holds
+    each of its five shapes as is, all robots on the outline: whichever of them is asked for, judged by
+    the true shape's IoU, the search must end on it. A warm start holding the answer gives nothing away
+    when it holds the four wrong ones too; from uniform formations alone the lights are not enough for
+    a short search (10 robots, 10 iterations: a triangle's hull IoU fell from the start's best 0.86 to 0.72)."""
     scorer = load_bundled("fp32", "cpu")
     params = SearchParams.scaled(200, robots=40, iterations=3, warm_start="paper", drawing="lights", method="paper")
-    found = search("a triangle", scorer, params, seed=0)
+    found = search(f"a {shape}", scorer, params, seed=0)
     ious = contour_ious(found.positions[None], "hull")[0]
-    print(f"lights drawing: hull IoU with a triangle {ious[TRIANGLE]:.3f}, score {found.score:+.3f}")
+    asked = list(SHAPES).index(shape)
+    print(f"lights drawing, {shape}: hull IoU {ious[asked]:.3f}, score {found.score:+.3f}")
     assert found.params["drawing"] == "lights" and len(found.history) == 3
-    assert ious.argmax() == TRIANGLE and ious[TRIANGLE] >= CONVEX_BAR
+    assert list(SHAPES)[ious.argmax()] == shape and ious[asked] >= CONVEX_BAR
