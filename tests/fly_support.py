@@ -72,14 +72,19 @@ def cli(*args: str) -> list[str]:
     return [sys.executable, "-c", "from clipswarm_gcs.cli import app; app()", *args]
 
 
-def run_cli(*args: str, timeout: float = 180.0) -> subprocess.CompletedProcess[str]:
+HANG_S = 300.0
+"""How long a CLI run in a test may take before it is taken for hung: a guard, not a bar (a flight takes
+under a minute, and a loaded machine with the suite on four workers flies it slower)."""
+
+
+def run_cli(*args: str, timeout: float = HANG_S) -> subprocess.CompletedProcess[str]:
     """The real command line in its own process (exit codes and all); never left running."""
     return subprocess.run(cli(*args), capture_output=True, text=True, timeout=timeout,
                           env={**os.environ, "COLUMNS": "160"})
 
 
 def run_cli_at_phase(args: list[str], missions: Path, when: str, act: Callable[[subprocess.Popen[str]], None],
-                     timeout: float = 180.0) -> subprocess.CompletedProcess[str]:
+                     timeout: float = HANG_S) -> subprocess.CompletedProcess[str]:
     """Start the CLI, `act` on it once its record reports phase `when` (a flight's event, not a time),
     and wait for it to end; it is never left running."""
     proc = subprocess.Popen(cli(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,

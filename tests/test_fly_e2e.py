@@ -89,7 +89,8 @@ def test_replay_reports_the_tracking_errors_and_draws(flown):
     _, _, missions, tmp = flown
     rec = only_record(missions)
     gif = tmp / "formation.gif"
-    result = run_cli("replay", str(rec.path.parent), "--animate", str(gif), "--fps", "4")
+    # one frame a second: the animation is drawn and written, not watched (each frame costs a tenth of a second)
+    result = run_cli("replay", str(rec.path.parent), "--animate", str(gif), "--fps", "1")
     assert result.returncode == 0, result.stderr[-3000:]
     assert "tracking error" in result.stderr and "outcome completed" in result.stderr
     errors = tracking_errors(rec)

@@ -48,7 +48,7 @@ def flown(tmp_path_factory):
     fleet = write_fleet(tmp / "fleet.yaml", 4, size=10.0, hold=1.5)
     missions = tmp / "missions"
     result = run_cli("fly", *PROMPTS, *formation_args(tmp), "--fleet", str(fleet), "--missions", str(missions),
-                     "--no-live", timeout=300)
+                     "--no-live")
     return result, fleet, missions, tmp
 
 
@@ -117,7 +117,7 @@ def test_replay_and_replay_fly_take_the_show_as_one_mission(flown):
     assert "acknowledged by 4 vehicles (dim white, red, green, blue)" in said
     again = tmp / "again"
     result = run_cli("replay", str(rec.path.parent), "--fly", "--fleet", str(fleet), "--missions", str(again),
-                     "--no-live", timeout=300)
+                     "--no-live")
     second = completed_flight(result, again)
     assert [k for k, _, _ in hold_windows(Plan.from_dict(second.plan))] == [0, 1, 2]
     shown = lights_shown(second)

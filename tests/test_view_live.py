@@ -4,6 +4,7 @@ what the page shows is held against the mission record afterwards."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from clipswarm_gcs.colour import SHOW_WHITE
 from clipswarm_gcs.mission.replay import flown_positions
