@@ -4,6 +4,7 @@ what the page shows is held against the mission record afterwards."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from clipswarm_gcs.colour import SHOW_WHITE
 from clipswarm_gcs.mission.analysis import flown_positions
@@ -14,6 +15,7 @@ from view_support import Running, browser_page, needs_browser
 
 
 @needs_browser
+@pytest.mark.flight
 def test_fly_view_shows_the_fleet_as_it_flies(tmp_path):
     fleet = write_fleet(tmp_path / "fleet.yaml", 5, hold=4.0)
     missions = tmp_path / "missions"

@@ -32,7 +32,7 @@ Use from a program or test::
 - `faults.Faults`: link_lost_at/link_back_at, packet_loss_pct, refuse_arming, refuse_offboard,
   ack_delay_s, gps_lost_at/gps_back_at, battery_pct. `fleet.vehicle(sysid).set_faults(Faults(...))`
   changes faults while flying (e.g. a link loss from `fleet.now()` + 1 s).
-- `fleet.free_udp_ports(n)`: ports the OS says are free, so tests never clash with a real SITL
+- `fleet.free_udp_ports(n)`: free ports from a block of its own, so tests never clash with a real SITL
   or each other.
 - `autopilot.FakeAutopilot` (one vehicle, MAVLink side) and `commander.Commander` (its PX4
   logic, MAVLink-free) can be driven by hand with explicit times for unit tests.
