@@ -124,6 +124,16 @@ def test_offboard_refused(tmp_path, formation):
     assert rec.end["summary"]["unaccounted"] == []
 
 
+def test_a_vehicle_that_took_the_take_off_and_stayed_down_gets_it_once_more_and_the_show_flies(tmp_path, formation):
+    result, rec = fly(tmp_path, formation, {2: {"ignore_takeoffs": 1}})
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert rec.end["outcome"] == "completed" and not policy_events(rec)
+    (again,) = rec.events_of("takeoff_again")
+    assert again["sysid"] == 2 and again["detail"]["doing"].startswith("mode ")
+    assert "did not climb: take-off again" in result.stdout + result.stderr
+    assert_others_down_safely(rec, SYSIDS)
+
+
 def test_twenty_percent_packet_loss_still_flies_the_show(tmp_path, formation):
     result, rec = fly(tmp_path, formation, {"all": {"packet_loss_pct": 20.0}})
     assert result.returncode == 0, result.stderr[-3000:]

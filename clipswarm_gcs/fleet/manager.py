@@ -49,6 +49,12 @@ from clipswarm_gcs.fleet_file import FleetConfig, url_port
 
 __all__ = ["FleetManager", "FlightInterrupted", "FlightOptions", "FlightReport", "check_flyable"]
 
+TAKEOFF_RETRY_S = 5.0
+"""A vehicle still on the ground this long after its take-off command gets it once more (and is armed again
+first if PX4 has disarmed it): PX4 SITL now and then takes the command and does not climb. Half of PX4's
+COM_DISARM_PRFLT (10 s), so that the vehicle is usually still armed."""
+TAKEOFF_CLIMBED_M = 0.5
+"""Height over home (m) above which a vehicle counts as climbing: it needs time, not a second command."""
 PROGRESS_EVERY_S = 0.25
 """While the plan is followed, its progress goes to the feed at most this often (and on every change
 of phase): the table redraws four times a second, a person reads no faster, and each call runs every
@@ -367,6 +373,16 @@ class FleetManager:
         def up(v: Vehicle) -> bool:
             return v.state.ned is not None and -v.state.ned[2] >= altitudes[v.sysid] - tol
 
+        def grounded(v: Vehicle) -> bool:
+            return v.state.ned is None or -v.state.ned[2] < TAKEOFF_CLIMBED_M
+
+        async def again(v: Vehicle) -> None:
+            self.feed.event("takeoff_again", sysid=v.sysid, doing=v.state.doing())
+            self.feed.message(f"{v.state.name} did not climb: take-off again ({v.state.doing()})", "yellow")
+            if not v.state.armed:  # PX4 disarms a vehicle that stays on the ground (COM_DISARM_PRFLT)
+                await v.arm()
+            await v.takeoff()
+
         def slowest() -> FaultEvent:
             low = [v for v in vs if not up(v)]
             return FaultEvent(Fault.TAKEOFF_FAILED, low[0].sysid,
@@ -374,7 +390,14 @@ class FleetManager:
                               f"{self.options.takeoff_timeout_s:g} s; {low[0].state.name} "
                               f"(asked for {altitudes[low[0].sysid]:.1f} m): {low[0].state.doing()}")
 
-        await self._wait(lambda: all(up(v) for v in vs), self.options.takeoff_timeout_s, slowest)
+        start, timeout = self.clock(), self.options.takeoff_timeout_s
+        await self._wait(lambda: all(up(v) for v in vs) or self.clock() >= start + TAKEOFF_RETRY_S, timeout, slowest)
+        stuck = [v for v in vs if grounded(v)]
+        if stuck:  # they get a whole take-off time from their second command
+            await self._all({v.sysid: (lambda v=v: again(v)) for v in stuck}, Fault.TAKEOFF_FAILED)
+        else:
+            timeout -= self.clock() - start
+        await self._wait(lambda: all(up(v) for v in vs), timeout, slowest)
 
     async def _start_offboard(self) -> None:
         self._set_phase("offboard")

@@ -208,7 +208,8 @@ def replay_report(path: Path, *, out: Path | None, plots: bool, animation: Path 
                   f"{len(rec.sysids)} vehicles, {sum(len(s) for s in rec.setpoints.values())} setpoints, "
                   f"{sum(len(r) for f in rec.telemetry.values() for r in f.values())} telemetry samples")
     for e in rec.events:
-        if e["what"] in ("fault", "policy", "link_lost", "link_back", "refused", "command_failed", "past_allowance"):
+        if e["what"] in ("fault", "policy", "link_lost", "link_back", "refused", "command_failed", "past_allowance",
+                        "takeoff_again"):
             who = f"vehicle {e['sysid']}" if e.get("sysid") is not None else "fleet"
             detail = ", ".join(f"{k}={v}" for k, v in e["detail"].items())
             console.print(f"  t={e['t']:7.2f}  {e['what']:<14} {who}: {detail}", highlight=False)

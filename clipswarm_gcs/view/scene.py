@@ -31,7 +31,8 @@ VIEW_HZ = 10.0
 MESSAGES_KEPT = 12
 """Latest messages a frame carries (decisions, faults, warnings)."""
 MESSAGE_EVENTS = ("fault", "policy", "link_lost", "link_back", "homeward", "land_delayed", "policy_land",
-                  "command_failed", "refused", "interrupted", "touchdown", "past_allowance")
+                  "command_failed", "refused", "interrupted", "touchdown", "past_allowance",
+                  "takeoff_again")
 """Record events a replay shows as messages, as the live run showed them."""
 
 

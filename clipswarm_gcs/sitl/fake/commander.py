@@ -101,6 +101,7 @@ class Commander:
         self._hold = (0.0, 0.0, 0.0)
         self._takeoff_z = 0.0
         self._takeoff_height: float | None = None
+        self._takeoffs_ignored = 0  # take-off commands left undone so far (`Faults.ignore_takeoffs`)
         self._return_phase = ReturnPhase.CLIMB
         self._return_z = 0.0
         self._pending: tuple[float, FlightMode] | None = None  # failsafe mode and when it acts
@@ -198,6 +199,9 @@ class Commander:
 
     def takeoff(self, now: float, height_m: float | None = None) -> int:
         """Take off to `height_m` above home (None: MIS_TAKEOFF_ALT, which is also the least PX4 climbs)."""
+        if self._takeoffs_ignored < self.faults.ignore_takeoffs:
+            self._takeoffs_ignored += 1
+            return ACCEPTED
         floor = self.params["MIS_TAKEOFF_ALT"]
         if height_m is not None and height_m < floor - 0.1:
             self._event(mavlink.MAV_SEVERITY_CRITICAL, f"Using minimum takeoff altitude: {floor:.2f} m")

@@ -27,6 +27,8 @@ class Faults(BaseModel):
     ack_delay_s: float = Field(0.0, ge=0, le=60, description="COMMAND_ACKs leave this late")
     gps_lost_at: float | None = Field(None, ge=0, description="GPS fix lost at this time (health bits drop)")
     gps_back_at: float | None = Field(None, ge=0, description="GPS fix back at this time")
+    ignore_takeoffs: int = Field(0, ge=0, le=10, description="the first this many take-off commands are "
+                                 "acknowledged and left undone, as by a PX4 that stays on the ground")
     battery_pct: float = Field(100.0, gt=0, le=100, description="charge at boot, in percent (low battery: below 15)")
     wander: bool = Field(False, description="hovers off a still setpoint as PX4 SITL does (0.34 m mean; "
                                             "SIH's sensor noise through the estimator), from boot")
