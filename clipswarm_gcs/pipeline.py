@@ -32,7 +32,7 @@ from clipswarm_gcs.fleet.stream import PlanPath
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.mission.analysis import TrackingError, touchdowns, tracking_errors
 from clipswarm_gcs.mission.record import RECORD_NAME, MissionRecord, MissionWriter, new_mission_dir
-from clipswarm_gcs.mission.report import allowance_line, errors_table
+from clipswarm_gcs.mission.report import print_errors
 from clipswarm_gcs.planning.export import write_outputs
 from clipswarm_gcs.planning.types import Plan
 
@@ -265,11 +265,7 @@ def print_result(result: MissionResult, config: FleetConfig, console: Console) -
     r = result.report
     names = {v.sysid: v.name for v in config.vehicles}
     if result.errors:
-        allowance = config.limits.tracking_allowance
-        console.print(errors_table(result.errors, names, result.touchdowns, allowance))
-        past = allowance_line(result.errors, names, allowance)
-        if past:
-            console.print(past, style="yellow", highlight=False)
+        print_errors(console, result.errors, names, result.touchdowns, config.limits.tracking_allowance)
     if r is not None:
         for text in r.faults:
             console.print(f"fault: {text}", style="red")

@@ -160,7 +160,8 @@ def run_cases(args: argparse.Namespace) -> list[dict]:
             contour = f.params["contour"]
             iou, ok, rival = judge(f.positions, contour, case)
             runs.append({"set": case["set"], "prompt": case["prompt"], "robots": robots, "contour": contour,
-                         "iou": iou, "recognised": ok, "best_rival_iou": rival, "ceiling": ceiling(case), "score": f.score, "seconds": dt,
+                         "iou": iou, "recognised": ok, "best_rival_iou": rival, "ceiling": ceiling(case),
+                         "score": f.score, "seconds": dt,
                          "positions": f.positions.tolist(), "silhouette": case["silhouette"].tolist()})
             print(f"{case['set']:8s} {case['prompt']!r:24s} m {robots}: IoU {iou:.3f} (rival {rival:.3f}) "
                   f"{'yes' if ok else 'NO '} {contour} {dt:.0f} s", flush=True)

@@ -377,8 +377,9 @@ class FleetManager:
             return v.state.ned is None or -v.state.ned[2] < TAKEOFF_CLIMBED_M
 
         async def again(v: Vehicle) -> None:
-            self.feed.event("takeoff_again", sysid=v.sysid, doing=v.state.doing())
-            self.feed.message(f"{v.state.name} did not climb: take-off again ({v.state.doing()})", "yellow")
+            doing = v.state.doing()
+            self.feed.event("takeoff_again", sysid=v.sysid, doing=doing)
+            self.feed.message(f"{v.state.name} did not climb: take-off again ({doing})", "yellow")
             if not v.state.armed:  # PX4 disarms a vehicle that stays on the ground (COM_DISARM_PRFLT)
                 await v.arm()
             await v.takeoff()

@@ -91,17 +91,13 @@ def warm_start_formations(rng: np.random.Generator, robots: int, count: int,
     moves from one, while a concave outline is many moves of many robots from
     any convex one.
 
-    `shapes` (the scorer's known shapes) replaces the five predefined ones:
-    each as is, then modifications that keep the shape (a cat turned on its
-    side or dented is no longer the cat the prompt asked for).
+    `shapes` (the scorer's known shapes) replaces the five predefined ones.
     """
-    names = PREDEFINED if shapes is None else [shape.name for shape in shapes]
     outlines = [SHAPES[name] for name in PREDEFINED] if shapes is None else list(shapes)
-    style: WarmStart = warm_start if shapes is None else "paper"
     out = []
     for i in range(count):
-        shape = outlines[i % len(names)]
-        kind = warm_kind(i, style, len(names))
+        shape = outlines[i % len(outlines)]
+        kind = warm_kind(i, warm_start, len(outlines))
         if kind == "as is":
             out.append(place(sample_formation(shape, robots, rng), WARM_SIZE, np.full(2, CANVAS / 2)))
             continue
@@ -133,7 +129,9 @@ def initial_population(rng: np.random.Generator, population: int, robots: int, w
     count = min(population, max(len(PREDEFINED), round(WARM_SHARE * population)))
     if warm_start == "extended" and known:
         mine = min(count - len(PREDEFINED), max(len(known), round(KNOWN_SHARE * count)))
-        pop[:mine] = warm_start_formations(rng, robots, mine, warm_start, known)
+        # the paper's modifications only, which keep the shape: a cat turned on its side or dented is no
+        # longer the cat the prompt asked for
+        pop[:mine] = warm_start_formations(rng, robots, mine, "paper", known)
         pop[mine:count] = warm_start_formations(rng, robots, count - mine, warm_start)
     else:
         pop[:count] = warm_start_formations(rng, robots, count, warm_start)

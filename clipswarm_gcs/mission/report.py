@@ -2,7 +2,8 @@
 
 - `replay_report`: `clipswarm-gcs replay`, what the record holds, its tracking errors,
   closest pairs and lights, then plots and an animation.
-- `errors_table`: the per-vehicle tracking errors as a table (also after a flight).
+- `errors_table`, `print_errors`: the per-vehicle tracking errors as a table, and the line naming
+  the vehicles past the plan's tracking allowance (also after a flight).
 - `plot_record`: planned vs flown tracks (in the show plane and seen from above) and the
   tracking error over time, as PNG files.
 - `animate_record`: the formation over time (GIF with pillow, MP4 with ffmpeg), the vehicles
@@ -64,6 +65,16 @@ def allowance_line(errors: list[TrackingError], names: dict[int, str], allowance
     who = ", ".join(f"{names.get(e.sysid, e.sysid)} {e.max_m:.2f} m (p99 {e.p99_m:.2f})" for e in past)
     return (f"past the tracking allowance of {allowance:g} m: {who}; the plan kept setpoints apart for "
             f"{allowance:g} m off track, so raise limits.tracking_allowance or fly slower")
+
+
+def print_errors(console: Any, errors: list[TrackingError], names: dict[int, str],
+                 landed_at: dict[int, float] | None, allowance: float | None) -> None:
+    """The errors table, then the line naming the vehicles past the allowance if any did: after a flight and
+    in a replay alike."""
+    console.print(errors_table(errors, names, landed_at, allowance))
+    past = allowance_line(errors, names, allowance)
+    if past:
+        console.print(past, style="yellow", highlight=False)
 
 
 def _show_axes(plan: Plan) -> tuple[np.ndarray, np.ndarray, str, str]:
@@ -215,11 +226,7 @@ def replay_report(path: Path, *, out: Path | None, plots: bool, animation: Path 
             console.print(f"  t={e['t']:7.2f}  {e['what']:<14} {who}: {detail}", highlight=False)
     errors = tracking_errors(rec)
     names = {v["sysid"]: v["name"] for v in (rec.plan or {}).get("vehicles", [])}
-    allowance = tracking_allowance(rec)
-    console.print(errors_table(errors, names, touchdowns(rec), allowance))
-    past = allowance_line(errors, names, allowance)
-    if past:
-        console.print(past, style="yellow", highlight=False)
+    print_errors(console, errors, names, touchdowns(rec), tracking_allowance(rec))
     shown = lights_shown(rec)
     if shown:
         colours = list(dict.fromkeys(c.name for changes in shown.values() for _, c in changes))

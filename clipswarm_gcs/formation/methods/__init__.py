@@ -24,8 +24,8 @@ if TYPE_CHECKING:
     from collections.abc import Sequence
 
     from clipswarm_gcs.formation.params import SearchParams
-    from clipswarm_gcs.formation.shapes import Shape
     from clipswarm_gcs.formation.render import Drawer
+    from clipswarm_gcs.formation.shapes import Shape
     from clipswarm_gcs.formation.slope import Slope
 
 METHODS: dict[str, str] = {"paper": "clipswarm_gcs.formation.methods.paper",

@@ -20,9 +20,9 @@ from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Container
 from importlib.resources import files
 from pathlib import Path
-from collections.abc import Container
 from typing import Any
 
 import numpy as np
