@@ -8,6 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from clipswarm_gcs.fleet.events import FlightSink
+from clipswarm_gcs.fleet.flight_state import FlightState
 from clipswarm_gcs.fleet.landing import Settling, hover_offset
 from clipswarm_gcs.fleet.options import FlightOptions
 from clipswarm_gcs.fleet.separation import SeparationMonitor
@@ -85,9 +86,9 @@ def test_past_the_tracking_allowance_is_said_once_per_vehicle_and_is_no_fault():
                                 ned=(0.0, 0.0, -10.0 - 5.0 * sid), error_m=0.3) for sid in SYSIDS}
     vehicles = [SimpleNamespace(sysid=sid, state=st) for sid, st in states.items()]
     heard, faults = Heard(), []
-    dog = Watchdog(vehicles, vehicles, FlightOptions(), heard, faults.append, SeparationMonitor(ORIGINS, 3.0),
-                   lambda: set(SYSIDS), set(), allowance=1.0)
-    dog.following_since = 0.0
+    flight = FlightState(flying=set(SYSIDS), following_since=0.0)
+    dog = Watchdog(vehicles, flight, FlightOptions(), heard, faults.append, SeparationMonitor(ORIGINS, 3.0),
+                   lambda: set(SYSIDS), allowance=1.0)
     dog.check(0.1)
     assert heard.events == [] and faults == []  # 0.3 m off: within the allowance
     states[2].error_m = 1.4

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import pytest
 
-from clipswarm_gcs.fleet.policy import Action, Fault, FaultEvent, Policy, respond
+from clipswarm_gcs.fleet.policy import Action, Fault, FaultEvent, Policy, drops_out, respond
 
 ALL = {1, 2, 3, 4}
 
 
-def decide(policy, event, airborne=ALL, armed=ALL, reachable=ALL):
-    return respond(policy, event, vehicles=ALL, airborne=set(airborne), armed=set(armed), reachable=set(reachable))
+def decide(policy, event, airborne=ALL, armed=ALL, reachable=ALL, show=ALL):
+    return respond(policy, event, vehicles=ALL, airborne=set(airborne), armed=set(armed), reachable=set(reachable),
+                   show=set(show))
 
 
 def test_default_faulty_lands_others_hold_then_land():
@@ -61,7 +62,7 @@ def test_vehicles_still_on_the_ground_stay_there_while_others_fly():
     assert r.then == {2: Action.LAND, 3: Action.LAND}
 
 
-@pytest.mark.parametrize("policy", list(Policy))
+@pytest.mark.parametrize("policy", [p for p in Policy if p is not Policy.REFORM])
 def test_a_pair_too_close_holds_then_lands_whatever_the_policy(policy):
     r = decide(policy, FaultEvent(Fault.TOO_CLOSE, 2, "1.4 m apart", peer=3))
     assert r.now[2] is Action.HOLD and r.now[3] is Action.HOLD
@@ -69,3 +70,31 @@ def test_a_pair_too_close_holds_then_lands_whatever_the_policy(policy):
     assert r.reason == "too_close (vehicles 2 and 3): 1.4 m apart"
     others = {r.now[1], r.now[4]}
     assert others == {decide(policy, FaultEvent(Fault.INTERRUPT, None)).now[1]}  # as for a fleet-wide fault
+
+
+def test_reform_lands_the_faulty_one_and_the_rest_re_form():
+    r = decide(Policy.REFORM, FaultEvent(Fault.LINK_LOST, 2, "silent for 1.6 s"), reachable=ALL)
+    assert r.now == {1: Action.NONE, 2: Action.LAND, 3: Action.NONE, 4: Action.NONE}
+    assert r.then == {1: Action.REFORM, 3: Action.REFORM, 4: Action.REFORM}
+
+
+def test_reform_drops_a_pair_too_close_and_leaves_those_dropped_before_alone():
+    r = decide(Policy.REFORM, FaultEvent(Fault.TOO_CLOSE, 2, "1.4 m apart", peer=3), show={1, 2, 3})
+    assert r.now == {1: Action.NONE, 2: Action.LAND, 3: Action.LAND, 4: Action.NONE}
+    assert r.then == {1: Action.REFORM}
+
+
+def test_reform_before_take_off_disarms_the_refused_one_and_keeps_the_rest_armed():
+    r = decide(Policy.REFORM, FaultEvent(Fault.ARM_REFUSED, 4), airborne=set(), armed={1, 2, 3})
+    assert r.now == {1: Action.NONE, 2: Action.NONE, 3: Action.NONE, 4: Action.NONE}
+    assert r.then == {1: Action.REFORM, 2: Action.REFORM, 3: Action.REFORM}
+
+
+@pytest.mark.parametrize("event", [FaultEvent(Fault.INTERRUPT, None, "SIGINT"),
+                                   FaultEvent(Fault.TASK_FAILED, None, "the watchdog task failed"),
+                                   FaultEvent(Fault.REFORM_FAILED, None, "2 vehicles left, the show needs 3")])
+def test_reform_answers_a_fleet_fault_as_the_default_and_leaves_the_dropped_landing(event):
+    r = decide(Policy.REFORM, event, show={1, 2, 3})
+    assert r.now == {1: Action.HOLD, 2: Action.HOLD, 3: Action.HOLD, 4: Action.NONE}
+    assert r.then == {1: Action.LAND, 2: Action.LAND, 3: Action.LAND}
+    assert not drops_out(Policy.REFORM, event, {1, 2, 3})

@@ -23,11 +23,10 @@ from clipswarm_gcs.fleet.events import FlightSink
 from clipswarm_gcs.fleet.vehicle import VehicleState
 
 MAX_ROWS = 24
-_BAD = {"lost", "faulty", "refused", "failed"}
 
 
 def _severity(s: VehicleState, now: float, warn_error_m: float) -> int:
-    if s.status in _BAD or s.faults:
+    if s.status.bad or s.faults:
         return 0
     if s.link_age(now) > 1.0 or (s.error_m or 0.0) > warn_error_m:
         return 1
@@ -58,7 +57,7 @@ def vehicle_table(states: Sequence[VehicleState], now: float, warn_error_m: floa
         err = "-" if s.error_m is None else f"{s.error_m:.2f}"
         alt = "-" if s.ned is None else f"{max(-s.ned[2], 0.0):.1f}"
         bat = "-" if s.battery_pct is None else f"{s.battery_pct:.0f}%"
-        table.add_row(str(s.sysid), s.name, Text(s.status, style=state_style), s.mode,
+        table.add_row(str(s.sysid), s.name, Text(s.status.value, style=state_style), s.mode,
                       "yes" if s.armed else "no", alt,
                       Text(err, style="yellow" if (s.error_m or 0.0) > warn_error_m else ""),
                       bat, _link_text(s.link_age(now)))

@@ -17,7 +17,7 @@ import math
 from collections.abc import Awaitable, Callable, Sequence
 
 from clipswarm_gcs.fleet.events import FlightSink
-from clipswarm_gcs.fleet.vehicle import CommandFailed, Vehicle, VehicleState
+from clipswarm_gcs.fleet.vehicle import CommandFailed, Status, Vehicle, VehicleState
 
 SETTLE_RADIUS_M = 0.3
 """Horizontal distance from its hover setpoint within which a vehicle counts as over home."""
@@ -117,4 +117,4 @@ async def disarm_landed(vehicles: Sequence[Vehicle], lost: set[int], clock: Call
             except CommandFailed as err:
                 feed.event("command_failed", sysid=v.sysid, error=str(err))
         if not v.state.armed:
-            v.state.status = "landed"
+            v.state.status = Status.LANDED

@@ -25,7 +25,7 @@ import math
 import signal
 from collections.abc import Awaitable, Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -33,19 +33,23 @@ from mavsdk import LogLevel, log_subscribe, log_unsubscribe
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkConnectionError
 
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.fleet.events import FlightFeed
+from clipswarm_gcs.fleet.events import FlightFeed, FlightSink
 from clipswarm_gcs.fleet.faults import FaultInbox, FaultStop
+from clipswarm_gcs.fleet.flight_state import FlightState
 from clipswarm_gcs.fleet.landing import Touchdowns, disarm_landed, land_when_settled
 from clipswarm_gcs.fleet.options import FlightOptions
-from clipswarm_gcs.fleet.policy import Fault, FaultEvent
+from clipswarm_gcs.fleet.policy import Fault, FaultEvent, Policy, drops_out
 from clipswarm_gcs.fleet.preflight import PreflightCheck, StartState, start_state, wait_until_ready
+from clipswarm_gcs.fleet.reform import Reformer, ReformRequest
 from clipswarm_gcs.fleet.responses import Responses
 from clipswarm_gcs.fleet.separation import SeparationMonitor
 from clipswarm_gcs.fleet.lights import Lights
 from clipswarm_gcs.fleet.stream import FlightPath, SetpointStream
-from clipswarm_gcs.fleet.vehicle import CommandFailed, Vehicle, VehicleState
+from clipswarm_gcs.fleet.supervisor import Supervisor
+from clipswarm_gcs.fleet.vehicle import CommandFailed, Status, Vehicle, VehicleState
 from clipswarm_gcs.fleet.watchdog import Watchdog
 from clipswarm_gcs.fleet_file import FleetConfig, url_port
+from clipswarm_gcs.frames import ned_to_enu
 
 __all__ = ["FleetManager", "FlightInterrupted", "FlightOptions", "FlightReport", "check_flyable"]
 
@@ -69,6 +73,8 @@ class FlightReport:
     landed: list[int]
     unaccounted: list[int]  # airborne or unknown at the end (link lost): named in the report
     streamed: dict[str, float]
+    dropped: dict[int, str] = field(default_factory=dict)  # out of a show that went on without them: why
+    failed_sinks: list[str] = field(default_factory=list)  # feed sinks dropped after they raised
 
 
 class FlightInterrupted(Exception):
@@ -108,14 +114,20 @@ class FleetManager:
         self._executor: ThreadPoolExecutor | None = None
         self._previous_executor: ThreadPoolExecutor | None = None
         self._faults = FaultInbox(feed)
+        feed.on_critical = self._on_critical_sink
         self._decisions: list[str] = []
-        self._lost: set[int] = set()  # out of reach; the watchdog keeps it, the policy reads it
+        self._flight = FlightState()
         self._ignored: set[int] = set()
         self._stream: SetpointStream | None = None
         self._path: FlightPath | None = None
+        self._responses: Responses | None = None
         self._watchdog: Watchdog | None = None
-        self._tasks: list[asyncio.Task[None]] = []
+        self._tasks = Supervisor(feed, self._faults.report)
         self._flying: list[Vehicle] = []
+        self._sent: dict[str, set[int]] = {"arm": set(), "takeoff": set(), "offboard": set(), "land": set()}
+        """Who did each step of the show: after a drop-out the steps run again for the others only."""
+        self._origins: dict[int, np.ndarray] = {}
+        self._logging = False
         self._touchdowns = Touchdowns(feed)
         self._log_seen: dict[str, tuple[float, int]] = {}
         self._phase, self._progress, self._phase_told = "", 0.0, -math.inf
@@ -126,7 +138,14 @@ class FleetManager:
 
     # --- lifecycle ---------------------------------------------------------------------
     async def __aenter__(self) -> "FleetManager":
-        log_subscribe(self._on_mavsdk_log)
+        try:
+            self._enter()
+        except BaseException:
+            await self.__aexit__()
+            raise
+        return self
+
+    def _enter(self) -> None:
         loop = asyncio.get_running_loop()
         # MAVSDK's asyncio API runs each waiting call with run_in_executor(None, ...), on the loop's
         # default executor: give it a thread per vehicle so that a fleet-wide arm or land runs in
@@ -141,7 +160,8 @@ class FleetManager:
                 loop.add_signal_handler(sig, self._on_signal, sig)
             except (NotImplementedError, RuntimeError):  # not the main thread (tests)
                 pass
-        return self
+        log_subscribe(self._on_mavsdk_log)  # last: nothing after it can fail and leave it subscribed
+        self._logging = True
 
     async def __aexit__(self, *exc: Any) -> None:
         loop = asyncio.get_running_loop()
@@ -150,13 +170,15 @@ class FleetManager:
                 loop.remove_signal_handler(sig)
             except (NotImplementedError, RuntimeError):
                 pass
-        await self._stop_tasks()
+        await self._tasks.stop()
         for v in self.vehicles.values():
             await v.stop_telemetry()
         if self._mavsdk is not None:
             self._mavsdk.destroy()
             self._mavsdk = None
-        log_unsubscribe()  # after destroy, whose warnings still go to the record
+        if self._logging:
+            log_unsubscribe()  # after destroy, whose warnings still go to the record
+            self._logging = False
         if self._executor is not None:
             self._executor.shutdown(wait=True, cancel_futures=True)
             self._executor = None
@@ -174,6 +196,9 @@ class FleetManager:
             else:
                 self._log_seen[message] = (last, skipped + 1)
         return True  # never print: the screen belongs to the live table
+
+    def _on_critical_sink(self, sink: FlightSink, err: Exception) -> None:
+        self._faults.report(FaultEvent(Fault.SINK_FAILED, None, f"{type(sink).__name__}: {type(err).__name__}: {err}"))
 
     def _on_signal(self, sig: int) -> None:
         if self._faults.policy_running:
@@ -209,7 +234,7 @@ class FleetManager:
                     self.feed.event("ignored_system", sysid=sid, reason="not in the fleet file")
                     continue
                 v = Vehicle(sid, self._names[sid], self._urls[sid], system, feed=self.feed, clock=self.clock)
-                v.state.status = "connected"
+                v.state.status = Status.CONNECTED
                 self.vehicles[sid] = v
                 self.feed.event("connected", sysid=sid, url=self._urls[sid])
                 # Telemetry rates first, subscriptions after: PX4 starts at ~140 messages a second.
@@ -246,7 +271,7 @@ class FleetManager:
         for c in checks:
             self.feed.event("preflight", sysid=c.sysid, ok=c.ok, problems=c.problems,
                             battery_pct=c.battery_pct, home_offset_m=c.home_offset_m)
-            self.vehicles[c.sysid].state.status = "ready" if c.ok else "failed"
+            self.vehicles[c.sysid].state.status = Status.READY if c.ok else Status.FAILED
         await asyncio.gather(*(v.stop_health() for v in self.vehicles.values()))
         return checks
 
@@ -271,43 +296,66 @@ class FleetManager:
         return [self.vehicles[s] for s in self.config.sysids if s in self.vehicles]
 
     # --- flying ------------------------------------------------------------------------------
-    async def fly(self, path: FlightPath) -> FlightReport:
-        """Arm, take off, follow `path`, land, disarm; on a fault, carry out the fleet policy."""
+    async def fly(self, path: FlightPath, reformer: Reformer | None = None) -> FlightReport:
+        """Arm, take off, follow `path`, land, disarm; on a fault, carry out the fleet policy.
+
+        Under the `reform` policy a vehicle that drops out (`policy.DROP_OUTS`) is landed and the others
+        fly on: `reformer` re-plans the rest of the show for them from where they hold (`_show`)."""
         missing = [s for s in path.sysids if s not in self.vehicles]
         if missing:
             raise UserError(f"the plan flies vehicles {missing} that are not connected; re-plan for this fleet")
         self._flying = [self.vehicles[s] for s in path.sysids]  # the others stay on the ground, unarmed
+        self._flight.flying = set(path.sysids)
         lights = Lights(self._flying, self.feed)
         self._stream = SetpointStream(self._flying, path, self.feed, self.clock, self.options.rate_hz,
                                       drag=self.config.airframe.drag, lights=lights)
         self._path = path
-        self._watchdog = Watchdog(self._ordered(), self._flying, self.options, self.feed, self._faults.report,
-                                  SeparationMonitor(path.origins, self.config.limits.min_separation),
-                                  self._stream.following, self._lost, self.config.limits.tracking_allowance)
-        self._tasks = [asyncio.create_task(self._watch(), name="watchdog"),
-                       asyncio.create_task(lights.run(), name="lights")]
+        self._origins = origins = dict(path.origins)
+        self._watchdog = Watchdog(self._ordered(), self._flight, self.options, self.feed, self._faults.report,
+                                  SeparationMonitor(origins, self.config.limits.min_separation),
+                                  self._stream.following, self.config.limits.tracking_allowance)
+        self._responses = Responses(self.vehicles, self._flight, self._stream, path, origins, self.config.limits,
+                                    self.options, self.feed)
+        self._tasks.start("watchdog", self._watch())
+        self._tasks.start("lights", lights.run())
         outcome = "completed"
         try:
-            await self._arm_all()
-            await self._takeoff_all(dict(zip(path.sysids, map(float, path.takeoff_altitudes))))
-            self._tasks.append(asyncio.create_task(self._stream.run(), name="setpoints"))
-            self._stream.follow(path.sysids)
-            await self._start_offboard()
-            await self._follow(path)
-            await self._land(list(path.sysids))
+            await self._show(path, reformer if self.options.policy is Policy.REFORM else None)
         except FaultStop as f:
             outcome = "interrupted" if f.event.fault is Fault.INTERRUPT else "aborted"
             await self._carry_out(f.event)
         finally:
-            await self._stop_tasks()
+            await self._tasks.stop()
             self._touchdowns.update([v.state for v in self._flying])
         return self._report(outcome)
 
-    async def _stop_tasks(self) -> None:
-        for t in self._tasks:
-            t.cancel()
-        await asyncio.gather(*self._tasks, return_exceptions=True)
-        self._tasks = []
+    async def _show(self, path: FlightPath, reformer: Reformer | None) -> None:
+        """The show's steps, each one for the vehicles still in it that have not done it yet: so after a
+        drop-out the flow starts again at the top, with the show re-formed once all are up and in offboard,
+        from the plan time where they were held. A drop-out while landing lands the rest as planned."""
+        assert self._stream is not None and self._responses is not None
+        reform_due = followed = False
+        while True:
+            try:
+                await self._arm_all()
+                await self._takeoff_all()
+                await self._start_offboard()
+                if not followed:
+                    if reform_due:
+                        assert reformer is not None
+                        path = await self._reform(reformer)
+                        reform_due = False
+                    await self._follow(path)
+                    followed = True
+                await self._land()
+                break
+            except FaultStop as f:
+                if reformer is None or not drops_out(Policy.REFORM, f.event, self._flight.in_show()):
+                    raise
+                await self._drop_out(f.event)
+                reform_due = not followed
+        if self._flight.dropped:
+            await self._responses.settle()  # the dropped ones down and disarmed too
 
     async def _wait(self, done: Callable[[], bool], timeout_s: float, on_timeout: Callable[[], FaultEvent],
                     step: float = 0.05) -> None:
@@ -320,17 +368,21 @@ class FleetManager:
             await asyncio.sleep(step)
         self._faults.raise_pending()
 
-    async def _all(self, calls: dict[int, Callable[[], Awaitable[None]]], fault: Fault) -> None:
-        """Run one command on many vehicles at once; the first refusal becomes `fault` (after all return)."""
+    async def _all(self, calls: dict[int, Callable[[], Awaitable[None]]], fault: Fault,
+                   done: set[int] | None = None) -> None:
+        """Run one command on many vehicles at once; the first refusal becomes `fault` (after all return).
+        `done` collects the vehicles that carried it out."""
         results = await asyncio.gather(*(call() for call in calls.values()), return_exceptions=True)
         for sid, err in zip(calls, results):
             if isinstance(err, BaseException) and not isinstance(err, CommandFailed):
                 raise err
         for sid, err in zip(calls, results):
             if isinstance(err, CommandFailed):
-                self.vehicles[sid].state.status = "refused"
+                self.vehicles[sid].state.status = Status.REFUSED
                 self.vehicles[sid].state.faults.append(str(err))
                 self._faults.report(FaultEvent(fault, sid, str(err)))
+            elif done is not None:
+                done.add(sid)
         self._faults.raise_pending()
 
     def _set_phase(self, name: str, progress: float | None = None) -> None:
@@ -342,7 +394,15 @@ class FleetManager:
             self._phase, self._phase_told = name, now
             self.feed.phase(name, self._progress)
 
+    def _to_do(self, step: str) -> list[Vehicle]:
+        """The vehicles in the show that have not done `step` yet."""
+        show = self._flight.in_show()
+        return [v for v in self._flying if v.sysid in show and v.sysid not in self._sent[step]]
+
     async def _arm_all(self) -> None:
+        vs = self._to_do("arm")
+        if not vs:
+            return
         self._set_phase("arming", 0.0)
         self._faults.raise_pending()
 
@@ -350,28 +410,36 @@ class FleetManager:
             for attempt in range(self.options.arm_tries):
                 try:
                     await v.arm()
-                    v.state.status = "armed"
+                    v.state.status = Status.ARMED
                     return
                 except CommandFailed:
                     if attempt == self.options.arm_tries - 1:
                         raise
                     await asyncio.sleep(0.5)
 
-        await self._all({v.sysid: (lambda v=v: arm(v)) for v in self._flying}, Fault.ARM_REFUSED)
+        await self._all({v.sysid: (lambda v=v: arm(v)) for v in vs}, Fault.ARM_REFUSED, self._sent["arm"])
 
-    async def _takeoff_all(self, altitudes: dict[int, float]) -> None:
-        """PX4 takeoff, each vehicle straight up to the height of its first hover point in the plan."""
-        self._set_phase("takeoff")
-        vs = self._flying
-        await self._all({v.sysid: (lambda v=v: v.set_takeoff_altitude(altitudes[v.sysid])) for v in vs},
-                        Fault.TAKEOFF_FAILED)
-        await self._all({v.sysid: v.takeoff for v in vs}, Fault.TAKEOFF_FAILED)
-        for v in vs:
-            v.state.status = "takeoff"
+    async def _takeoff_all(self) -> None:
+        """PX4 takeoff, each vehicle straight up to the height of its first hover point in the plan; then
+        wait for every vehicle of the show to be up there."""
+        assert self._path is not None
+        altitudes = dict(zip(self._path.sysids, map(float, self._path.takeoff_altitudes)))
+        show = self._flight.in_show()
+        vs = [v for v in self._flying if v.sysid in show]
         tol = self.options.takeoff_tolerance_m
 
         def up(v: Vehicle) -> bool:
             return v.state.ned is not None and -v.state.ned[2] >= altitudes[v.sysid] - tol
+
+        if all(v.sysid in self._sent["takeoff"] and up(v) for v in vs) or self._sent["offboard"]:
+            return  # all up already (after a drop-out), or long gone on from there
+        self._set_phase("takeoff")
+        new = self._to_do("takeoff")
+        await self._all({v.sysid: (lambda v=v: v.set_takeoff_altitude(altitudes[v.sysid])) for v in new},
+                        Fault.TAKEOFF_FAILED)
+        await self._all({v.sysid: v.takeoff for v in new}, Fault.TAKEOFF_FAILED, self._sent["takeoff"])
+        for v in new:
+            v.state.status = Status.TAKEOFF
 
         def grounded(v: Vehicle) -> bool:
             return v.state.ned is None or -v.state.ned[2] < TAKEOFF_CLIMBED_M
@@ -393,7 +461,7 @@ class FleetManager:
 
         start, timeout = self.clock(), self.options.takeoff_timeout_s
         await self._wait(lambda: all(up(v) for v in vs) or self.clock() >= start + TAKEOFF_RETRY_S, timeout, slowest)
-        stuck = [v for v in vs if grounded(v)]
+        stuck = [v for v in new if grounded(v)]
         if stuck:  # they get a whole take-off time from their second command
             await self._all({v.sysid: (lambda v=v: again(v)) for v in stuck}, Fault.TAKEOFF_FAILED)
         else:
@@ -401,50 +469,113 @@ class FleetManager:
         await self._wait(lambda: all(up(v) for v in vs), timeout, slowest)
 
     async def _start_offboard(self) -> None:
+        """Stream setpoints (the plan's first hover), then switch each vehicle to offboard."""
+        assert self._stream is not None and self._path is not None
+        vs = self._to_do("offboard")
+        if not vs:
+            return
         self._set_phase("offboard")
-        await asyncio.sleep(self.options.pre_stream_s)  # PX4 wants setpoints before the switch
+        if not self._sent["offboard"]:
+            self._tasks.start("setpoints", self._stream.run())
+            self._stream.follow([v.sysid for v in vs])
+            await asyncio.sleep(self.options.pre_stream_s)  # PX4 wants setpoints before the switch
         self._faults.raise_pending()
-        await self._all({v.sysid: v.start_offboard for v in self._flying}, Fault.OFFBOARD_REFUSED)
-        for v in self._flying:
-            v.state.status = "offboard"
+        await self._all({v.sysid: v.start_offboard for v in vs}, Fault.OFFBOARD_REFUSED, self._sent["offboard"])
+        for v in vs:
+            v.state.status = Status.OFFBOARD
 
     async def _follow(self, path: FlightPath) -> None:
         assert self._stream is not None
         now = self.clock()
-        assert self._watchdog is not None
         self._stream.plan_clock.run(now, path.start, 1.0, stop_at=path.end)
-        self._watchdog.following_since = now
+        self._flight.following_since = now
         span = max(path.end - path.start, 1e-9)
         while not self._stream.plan_clock.reached(self.clock()):
             self._faults.raise_pending()
             t = self._stream.plan_clock(self.clock())[0]
             self._set_phase(path.phase_at(t), (t - path.start) / span)
             for v in self._flying:
-                v.state.status = self._phase
+                if v.sysid in self._stream.following():
+                    v.state.status = Status.FOLLOWING
             await asyncio.sleep(0.05)
-        self._watchdog.following_since = None
+        self._flight.following_since = None
         self._set_phase("settling", 1.0)
 
-    async def _land(self, sysids: list[int]) -> None:
-        """Land each of these vehicles once it has settled on the plan's last hover, low over its
+    async def _land(self) -> None:
+        """Land each vehicle of the show once it has settled on the plan's last hover, low over its
         home; then disarm them."""
-
         assert self._stream is not None
-        stream, vs = self._stream, [self.vehicles[s] for s in sysids]
+        stream = self._stream
+        show = self._flight.in_show()
+        vs = [v for v in self._flying if v.sysid in show]
 
         async def land(ready: list[int]) -> None:
             for sid in ready:
                 stream.release(sid)
-            await self._all({sid: self.vehicles[sid].land for sid in ready}, Fault.COMMAND_FAILED)
+            await self._all({sid: self.vehicles[sid].land for sid in ready}, Fault.COMMAND_FAILED, self._sent["land"])
             for sid in ready:
-                self.vehicles[sid].state.status = "landing"
+                self.vehicles[sid].state.status = Status.LANDING
 
-        await land_when_settled(vs, self.clock, self.feed, land, self._faults.raise_pending)
+        await land_when_settled(self._to_do("land"), self.clock, self.feed, land, self._faults.raise_pending)
         self._set_phase("landing")
         await self._wait(lambda: all(v.state.on_ground for v in vs), self.options.land_timeout_s,
                          lambda: FaultEvent(Fault.COMMAND_FAILED, next(v.sysid for v in vs if not v.state.on_ground),
                                             "not landed in time"))
-        await disarm_landed(vs, self._lost, self.clock, self.feed)
+        await disarm_landed(vs, self._flight.lost, self.clock, self.feed)
+
+    # --- drop-outs ---------------------------------------------------------------------------
+    async def _drop_out(self, event: FaultEvent) -> None:
+        """A vehicle (or a pair) out of the show: the plan's clock stops, so the others hold where they
+        are, and the policy lands it; the show is re-formed for the others at the next step."""
+        assert self._stream is not None and self._responses is not None
+        t = self._stream.plan_clock.freeze(self.clock())
+        self._flight.following_since = None
+        response, text = self._responses.decide(event)
+        self._decisions.append(text)
+        for sid in event.vehicles:
+            self._flight.dropped[sid] = event.describe()
+        left = sorted(self._flight.in_show())
+        names = ", ".join(self.vehicles[s].state.name for s in sorted(event.vehicles))
+        self.feed.event("dropped", sysids=sorted(event.vehicles), reason=event.describe(), plan_t=round(t, 3),
+                        left=left)
+        self.feed.message(f"{names} out of the show; {len(left)} vehicles go on", "bold yellow")
+        await self._responses.drop(response, event.vehicles, t)
+        for sid in event.vehicles:
+            if not self.vehicles[sid].state.on_ground:
+                self.vehicles[sid].state.status = Status.DROPPED
+        if not self._tasks.alive("dropouts"):
+            self._tasks.start("dropouts", self._responses.land_dropped())
+
+    def _show_position(self, v: Vehicle) -> np.ndarray | None:
+        """Where a vehicle is held (its setpoint), else where it is, in the show frame."""
+        ned = v.state.setpoint if v.state.setpoint is not None else v.state.ned
+        return None if ned is None else ned_to_enu(np.asarray(ned, float), self._origins[v.sysid])
+
+    async def _reform(self, reformer: Reformer) -> FlightPath:
+        """The show re-planned for the vehicles left, from where they hold; the stream flies it from its start.
+        A re-plan that cannot be made or fails its check is a fleet fault: the policy lands everyone."""
+        assert self._stream is not None and self._responses is not None
+        t = self._stream.plan_clock(self.clock())[0]
+        flying = [v for v in self._flying if v.sysid in self._flight.in_show()]
+        dropped = {s: p for s in self._flight.dropped
+                   if not self.vehicles[s].state.on_ground and (p := self._show_position(self.vehicles[s])) is not None}
+        positions = np.array([self._show_position(v) for v in flying], float).reshape(-1, 3)
+        self._set_phase("re-forming")
+        started = self.clock()
+        result = await asyncio.to_thread(reformer, ReformRequest(t, [v.sysid for v in flying], positions, dropped,
+                                                                 airborne=True))
+        seconds = round(self.clock() - started, 3)
+        if result.path is None or result.plan is None:
+            self._faults.report(FaultEvent(Fault.REFORM_FAILED, None, result.reason))
+            self._faults.raise_pending()
+        assert result.path is not None and result.plan is not None
+        self.feed.replan(result.plan, dropped=sorted(self._flight.dropped), from_plan_t=round(t, 3),
+                         seconds=seconds, **result.detail)
+        self.feed.message(f"show re-formed for {len(flying)} vehicles in {seconds:.2f} s", "bold yellow")
+        self._path = result.path
+        self._stream.fly(result.path)
+        self._responses.fly_on(self._stream, result.path)
+        return result.path
 
     # --- watchdog and policy ---------------------------------------------------------------
     async def _watch(self) -> None:
@@ -458,11 +589,12 @@ class FleetManager:
     async def _carry_out(self, event: FaultEvent) -> None:
         """Decide with the policy, then do it to the end (`responses.py`); later faults are only told."""
         self._faults.policy_started()
-        if self._watchdog is not None:
-            self._watchdog.following_since = None
+        self._flight.following_since = None
         t_fault = self._stream.plan_clock.freeze(self.clock()) if self._stream is not None else None
-        responses = Responses(self.vehicles, self._lost, self._stream, self._path,
-                              self.config.limits, self.options, self.feed)
+        responses = self._responses or Responses(self.vehicles, self._flight, None, None, {}, self.config.limits,
+                                                 self.options, self.feed)
+        if self._sent["offboard"] and not self._tasks.alive("setpoints"):
+            responses.fly_on(None, None)  # the stream died: PX4's own modes fly them now
         response, text = responses.decide(event)
         self._decisions.append(text)
         self._set_phase("policy")
@@ -481,4 +613,5 @@ class FleetManager:
                         "late_max_ms": float(late.max()), "tick_p99_ms": float(np.percentile(took, 99)),
                         "tick_max_ms": float(took.max())}
         return FlightReport(outcome=outcome, faults=list(self._faults.log), decisions=list(self._decisions),
-                            landed=landed, unaccounted=unaccounted, streamed=streamed)
+                            landed=landed, unaccounted=unaccounted, streamed=streamed,
+                            dropped=dict(self._flight.dropped), failed_sinks=list(self.feed.failed))

@@ -17,22 +17,27 @@ from collections.abc import Awaitable, Callable
 import numpy as np
 
 from clipswarm_gcs.fleet.events import FlightFeed
+from clipswarm_gcs.fleet.flight_state import FlightState
 from clipswarm_gcs.fleet.landing import disarm_landed, land_when_settled
 from clipswarm_gcs.fleet.options import FlightOptions
 from clipswarm_gcs.fleet.policy import Action, FaultEvent, Response, respond
 from clipswarm_gcs.fleet.stream import FlightPath, SetpointStream
-from clipswarm_gcs.fleet.vehicle import Vehicle
+from clipswarm_gcs.fleet.vehicle import Status, Vehicle
 from clipswarm_gcs.fleet_file import Limits
 from clipswarm_gcs.frames import ned_to_enu
 
 
 class Responses:
-    """Carries out one decision; `stream` and `path` are None before anything streams (preflight)."""
+    """Carries out one decision; `stream` and `path` are None before anything streams (preflight) or once
+    the stream has stopped. `origins`: every vehicle's NED origin in the show frame."""
 
-    def __init__(self, vehicles: dict[int, Vehicle], lost: set[int], stream: SetpointStream | None,
-                 path: FlightPath | None, limits: Limits, options: FlightOptions, feed: FlightFeed) -> None:
+    def __init__(self, vehicles: dict[int, Vehicle], flight: FlightState, stream: SetpointStream | None,
+                 path: FlightPath | None, origins: dict[int, np.ndarray], limits: Limits, options: FlightOptions,
+                 feed: FlightFeed) -> None:
         self._vehicles = vehicles
-        self._lost = lost
+        self._flight = flight
+        self._lost = flight.lost
+        self._origins = origins
         self._stream = stream
         self._path = path
         self._limits = limits
@@ -43,12 +48,16 @@ class Responses:
         self._blocked_by: dict[int, list[int]] = {}
         self._landing_sent: set[int] = set()
 
+    def fly_on(self, stream: SetpointStream | None, path: FlightPath | None) -> None:
+        """The flight goes on with another path (the show re-formed), or without a stream (it stopped)."""
+        self._stream, self._path = stream, path
+
     def decide(self, event: FaultEvent) -> tuple[Response, str]:
         """The policy's response to `event` given the fleet's state now, told to the feed; and its text."""
         vs = self._vehicles
         response = respond(self._options.policy, event, vehicles=set(vs), airborne=self._airborne(),
                            armed={s for s, v in vs.items() if v.state.armed},
-                           reachable={s for s in vs if s not in self._lost})
+                           reachable={s for s in vs if s not in self._lost}, show=self._flight.in_show())
         text = f"{self._options.policy.value} policy on {response.reason}: {response.summary()}"
         self._feed.event("policy", policy=self._options.policy.value, reason=response.reason,
                          now={s: a.value for s, a in response.now.items()},
@@ -70,7 +79,25 @@ class Responses:
                     break
                 await asyncio.sleep(0.1)
             await self._apply(response.then, faulty, t_fault)
-        await self._settle()
+        await self.settle()
+
+    async def drop(self, response: Response, faulty: set[int], t_fault: float | None) -> None:
+        """`reform`'s `now`: the faulty vehicles are taken off the stream and handed to PX4 to land (once
+        nobody is below them), those on the ground disarmed; `land_dropped` sees them down meanwhile."""
+        await self._apply(response.now, faulty, t_fault)
+
+    async def land_dropped(self) -> None:
+        """While the show goes on: land each dropped vehicle once its way down is free, and disarm it on
+        the ground if PX4 did not (a background task of the flight, until it ends)."""
+        done: set[int] = set()
+        while True:
+            await self._land_when_clear()
+            down = [self._vehicles[s] for s in self._flight.dropped
+                    if s not in done and self._vehicles[s].state.on_ground]
+            if down:
+                done.update(v.sysid for v in down)
+                await disarm_landed(down, self._lost, self._clock, self._feed)
+            await asyncio.sleep(0.2)
 
     def _airborne(self) -> set[int]:
         return {sid for sid, v in self._vehicles.items() if v.state.airborne}
@@ -96,16 +123,16 @@ class Responses:
                 else:
                     self._release(sid)
                     calls[sid] = v.hold
-                v.state.status = "holding"
+                v.state.status = Status.HOLDING
             elif act is Action.LAND:
                 self._release(sid)
                 self._waiting_to_land.add(sid)  # `_land_when_clear` sends Land once nobody is below it
                 calls[sid] = v.hold
-                v.state.status = "holding"
+                v.state.status = Status.HOLDING
             elif act is Action.RETURN:
                 self._release(sid)
                 calls[sid] = v.return_to_launch
-                v.state.status = "returning"
+                v.state.status = Status.RETURNING
             elif act is Action.DISARM:
                 calls[sid] = v.disarm
         await self._run_calls(calls)
@@ -127,9 +154,9 @@ class Responses:
 
     def _show_position(self, sid: int) -> np.ndarray | None:
         ned = self._vehicles[sid].state.ned
-        if ned is None or self._path is None:
+        if ned is None or sid not in self._origins:
             return None
-        return ned_to_enu(np.asarray(ned), self._path.origins[sid])
+        return ned_to_enu(np.asarray(ned), self._origins[sid])
 
     def _below(self, sid: int) -> list[int]:
         """Airborne vehicles under `sid` closer than the minimum separation sideways: its way down."""
@@ -160,7 +187,7 @@ class Responses:
         for sid in ready:
             self._waiting_to_land.discard(sid)
             self._landing_sent.add(sid)
-            self._vehicles[sid].state.status = "landing"
+            self._vehicles[sid].state.status = Status.LANDING
         await self._run_calls({sid: self._vehicles[sid].land for sid in ready})
 
     async def _fly_home(self, sysids: list[int], t_fault: float | None) -> None:
@@ -183,7 +210,7 @@ class Responses:
         clearance, t_from, target, rate = max(scored, key=lambda x: (min(x[0], clear), -abs(x[2] - x[1])))
         for sid in sysids:
             stream.follow([sid])
-            self._vehicles[sid].state.status = "going home"
+            self._vehicles[sid].state.status = Status.GOING_HOME
         stream.plan_clock.run(clock(), t_from, rate, stop_at=target)
         self._feed.event("homeward", sysids=sysids, from_plan_t=round(t_from, 3), to_plan_t=target,
                          clearance_m=round(clearance, 3), staying=staying)
@@ -213,7 +240,7 @@ class Responses:
         d = np.linalg.norm(pos[:, :, None, :] - np.asarray(fixed)[None, None], axis=-1)
         return float(d.min())
 
-    async def _settle(self) -> None:
+    async def settle(self) -> None:
         """Land every reachable airborne vehicle (those whose link came back too), then disarm."""
         deadline = self._clock() + self._options.land_timeout_s
         while self._clock() < deadline:

@@ -157,6 +157,14 @@ class SetpointStream:
         self.lateness: list[float] = []  # how late each tick started (s): the loop's jitter
         self.durations: list[float] = []  # how long each tick took (s)
 
+    def fly(self, path: FlightPath) -> None:
+        """Fly another path (the show re-formed for the vehicles left): its vehicles follow it, held at its
+        start until the plan clock runs."""
+        self._path = path
+        self._index = {sid: i for i, sid in enumerate(path.sysids)}
+        self.plan_clock = PlanClock(path.start)
+        self.follow(path.sysids)
+
     def follow(self, sysids: Sequence[int]) -> None:
         for sid in sysids:
             self._holds.pop(sid, None)

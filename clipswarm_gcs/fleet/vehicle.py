@@ -15,6 +15,7 @@ import math
 from collections import deque
 from collections.abc import AsyncIterator, Callable, Sequence
 from dataclasses import dataclass, field
+from enum import Enum
 from typing import Any
 
 from mavsdk.asyncio import System
@@ -43,6 +44,36 @@ once in a few runs of `test_twenty_percent_packet_loss_still_flies_the_show`. A 
 way after the resends."""
 
 
+class Status(str, Enum):
+    """What the ground station is doing with a vehicle (the screen's "state" column, the live view's)."""
+
+    CONNECTING = "connecting"
+    CONNECTED = "connected"
+    READY = "ready"  # passed preflight
+    FAILED = "failed"  # failed preflight
+    REFUSED = "refused"  # refused a command
+    ARMED = "armed"
+    TAKEOFF = "takeoff"
+    OFFBOARD = "offboard"
+    FOLLOWING = "following"  # the plan, on the setpoint stream
+    HOLDING = "holding"
+    RETURNING = "returning"  # PX4's return mode
+    GOING_HOME = "going home"  # along the plan, after a fault
+    LANDING = "landing"
+    LANDED = "landed"
+    LOST = "lost"  # its link
+    FAULTY = "faulty"  # the watchdog found it off track, out of offboard or too close
+    DROPPED = "dropped"  # out of the show, which goes on without it
+
+    def __str__(self) -> str:
+        return self.value
+
+    @property
+    def bad(self) -> bool:
+        """A state the screen puts first, in red."""
+        return self in (Status.LOST, Status.FAULTY, Status.REFUSED, Status.FAILED, Status.DROPPED)
+
+
 class CommandFailed(Exception):
     """A vehicle refused a command or did not answer it."""
 
@@ -60,7 +91,7 @@ class VehicleState:
 
     sysid: int
     name: str
-    status: str = "connecting"  # what the GCS is doing with it (the screen's "state" column)
+    status: Status = Status.CONNECTING
     connected: bool = False
     armed: bool = False
     landed: str = "UNKNOWN"  # MAVSDK LandedState: ON_GROUND, TAKING_OFF, IN_AIR, LANDING, UNKNOWN

@@ -17,10 +17,11 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from clipswarm_gcs.fleet.events import FlightSink
+from clipswarm_gcs.fleet.flight_state import FlightState
 from clipswarm_gcs.fleet.options import FlightOptions
 from clipswarm_gcs.fleet.policy import Fault, FaultEvent
 from clipswarm_gcs.fleet.separation import SeparationMonitor
-from clipswarm_gcs.fleet.vehicle import Vehicle
+from clipswarm_gcs.fleet.vehicle import Status, Vehicle
 
 MODE_GRACE_S = 3.0
 """Modes come with 1 Hz heartbeats: a vehicle is out of offboard only after three agree."""
@@ -29,20 +30,20 @@ OFFBOARD_SETTLE_S = 1.0
 
 
 class Watchdog:
-    """Watches every connected vehicle; `lost` (shared with the policy) holds those out of reach."""
+    """Watches every connected vehicle; keeps `flight.lost`, reads who is in the show and since when the
+    plan is followed from `flight`. A vehicle out of the show (on the ground, or dropped and landing on
+    its own) raises no fault of its own but a pair too close, with it in it, still does."""
 
-    def __init__(self, vehicles: Sequence[Vehicle], flying: Sequence[Vehicle], options: FlightOptions,
+    def __init__(self, vehicles: Sequence[Vehicle], flight: FlightState, options: FlightOptions,
                  feed: FlightSink, report: Callable[[FaultEvent], None], separation: SeparationMonitor,
-                 following: Callable[[], set[int]], lost: set[int], allowance: float | None = None) -> None:
+                 following: Callable[[], set[int]], allowance: float | None = None) -> None:
         self._vehicles = list(vehicles)
-        self._flying = {v.sysid for v in flying}
+        self._flight = flight
         self._options = options
         self._feed = feed
         self._report = report
         self._separation = separation
         self._following = following
-        self.lost = lost
-        self.following_since: float | None = None  # mission time the plan started; None: not following
         self._off_since: dict[int, float] = {}
         self._allowance = allowance  # m: the tracking allowance the plan kept setpoints apart for
         self._past_allowance: set[int] = set()  # vehicles already reported past it
@@ -51,7 +52,7 @@ class Watchdog:
         """One look at every vehicle and every pair."""
         for v in self._vehicles:
             lost = self._watch_link(v, now)
-            if self.following_since is None or lost or v.sysid not in self._following():
+            if self._flight.following_since is None or lost or v.sysid not in self._following():
                 self._off_since.pop(v.sysid, None)
             else:
                 self._watch_track(v, now)
@@ -60,19 +61,20 @@ class Watchdog:
     def _watch_link(self, v: Vehicle, now: float) -> bool:
         s, sid = v.state, v.sysid
         lost = s.link_age(now) > self._options.link_timeout_s
-        if lost and sid not in self.lost:
-            self.lost.add(sid)
-            s.status = "lost"
+        if lost and sid not in self._flight.lost:
+            self._flight.lost.add(sid)
+            s.status = Status.LOST
             self._feed.event("link_lost", sysid=sid, last_heard=round(s.last_heard, 3), last_ned=s.ned)
-            if sid in self._flying:  # a grounded, unarmed vehicle out of reach endangers nobody
+            if sid in self._flight.in_show():  # a grounded, unarmed or dropped vehicle is no new fault
                 self._report(FaultEvent(Fault.LINK_LOST, sid, f"silent for {s.link_age(now):.1f} s"))
-        elif not lost and sid in self.lost:
-            self.lost.discard(sid)
+        elif not lost and sid in self._flight.lost:
+            self._flight.lost.discard(sid)
             self._feed.event("link_back", sysid=sid)
         return lost
 
     def _watch_track(self, v: Vehicle, now: float) -> None:
-        assert self.following_since is not None
+        since = self._flight.following_since
+        assert since is not None
         s, o = v.state, self._options
         if (self._allowance is not None and s.error_m is not None and s.error_m > self._allowance
                 and v.sysid not in self._past_allowance):
@@ -83,25 +85,25 @@ class Watchdog:
         bad = None
         if s.error_m is not None and s.error_m > o.max_deviation_m:
             bad = (Fault.OFF_TRACK, f"{s.error_m:.1f} m from its setpoint (limit {o.max_deviation_m:g} m)")
-        elif s.mode != "OFFBOARD" and now - self.following_since > OFFBOARD_SETTLE_S:
+        elif s.mode != "OFFBOARD" and now - since > OFFBOARD_SETTLE_S:
             bad = (Fault.COMMAND_FAILED, f"left offboard (mode {s.mode})")
         grace = o.off_track_grace_s if bad is None or bad[0] is Fault.OFF_TRACK else MODE_GRACE_S
         if bad is None:
             self._off_since.pop(v.sysid, None)
         elif now - self._off_since.setdefault(v.sysid, now) >= grace:
             self._off_since.pop(v.sysid, None)
-            s.status = "faulty"
+            s.status = Status.FAULTY
             self._report(FaultEvent(bad[0], v.sysid, bad[1]))
 
     def _watch_separation(self) -> None:
         """Every pair of vehicles heard from, one of them in the air: nearer than min_separation is a fault."""
-        known = [v for v in self._vehicles if v.state.ned is not None and v.sysid not in self.lost]
+        known = [v for v in self._vehicles if v.state.ned is not None and v.sysid not in self._flight.lost]
         ned = np.array([v.state.ned for v in known], float).reshape(-1, 3)
         conflicts = self._separation.check([v.sysid for v in known], ned,
                                            np.array([v.state.airborne for v in known], bool))
         by_sysid = {v.sysid: v for v in known}
         for c in conflicts:
             for sid in (c.lower, c.upper):
-                by_sysid[sid].state.status = "faulty"
+                by_sysid[sid].state.status = Status.FAULTY
             self._report(FaultEvent(Fault.TOO_CLOSE, c.lower, f"{c.distance_m:.2f} m apart, below min_separation "
                                     f"{self._separation.min_separation:g} m", peer=c.upper))

@@ -12,6 +12,8 @@ Line kinds (`k`):
     header  format, version, created (unix s), t0_unix, meta
     fleet   path, text (the fleet file as written), config (validated, as a dict)
     plan    plan (the planner's JSON dict)
+    replan  t, plan, detail: a plan flown from then on instead (the show re-formed after drop-outs:
+            who dropped, the plan time it left, how long planning took, the new assignment)
     sp      rows [t, sysid, plan_t, n, e, d, vn, ve, vd, an, ae, ad]: setpoints sent (local NED,
             m, m/s, m/s^2; plan_t null while a vehicle holds a fixed point; records made before
             acceleration feed-forward have no an, ae, ad)
@@ -83,7 +85,9 @@ def _round_sample(name: str, row: tuple[Any, ...]) -> list[Any]:
 
 class MissionWriter(FlightSink):
     """Appends a mission record; a sink of the flight feed, safe to call from the event loop and from
-    MAVSDK's threads."""
+    MAVSDK's threads. Critical: a flight that cannot be recorded is not flown on."""
+
+    critical = True
 
     def __init__(
         self,
@@ -105,6 +109,7 @@ class MissionWriter(FlightSink):
         self._samples: dict[str, list[list[Any]]] = defaultdict(list)
         self._phase: str | None = None
         self._closed = False
+        self._error: Exception | None = None  # the background flush's failure, raised at the next call
         now = wall_clock()
         self._write_now({"k": "header", "format": FORMAT, "version": VERSION, "created": now,
                          "t0_unix": now, "meta": meta or {}})
@@ -124,6 +129,9 @@ class MissionWriter(FlightSink):
     def plan(self, plan: dict[str, Any]) -> None:
         self._write_now({"k": "plan", "plan": plan})
 
+    def replan(self, plan: dict[str, Any], **detail: Any) -> None:
+        self._write_now({"k": "replan", "t": round(self.now(), DECIMALS["t"]), "plan": plan, "detail": detail})
+
     def event(self, what: str, sysid: int | None = None, **detail: Any) -> None:
         """A state change or a decision: written and flushed at once (events are rare)."""
         self._write_now({"k": "event", "t": round(self.now(), DECIMALS["t"]), "what": what, "sysid": sysid,
@@ -135,6 +143,7 @@ class MissionWriter(FlightSink):
         """One tick of the setpoint stream: k vehicles' send times, plan time, NED position, velocity, acceleration.
 
         Stored as given and turned into rows at flush time, off the stream's critical path."""
+        self._raise_flush_error()
         with self._lock:
             self._setpoints.append((t, sysids, plan_t, ned, vel, acc))
 
@@ -185,14 +194,21 @@ class MissionWriter(FlightSink):
             return
         self._stop.set()
         self._flusher.join()
-        self.flush()
-        self._write_now({"k": "end", "t": round(self.now(), DECIMALS["t"]), "outcome": outcome,
-                         "summary": summary})
+        if self._error is None:  # a record that could not be written ends where it broke
+            self.flush()
+            self._write_now({"k": "end", "t": round(self.now(), DECIMALS["t"]), "outcome": outcome,
+                             "summary": summary})
         with self._lock:
             self._closed = True
             self._file.close()
 
+    def _raise_flush_error(self) -> None:
+        """The background flush failed (a full disk, a lost mount): the feed hears it at its next call."""
+        if self._error is not None:
+            raise OSError(f"the mission record {self.path} cannot be written: {self._error}") from self._error
+
     def _write_now(self, obj: dict[str, Any]) -> None:
+        self._raise_flush_error()
         line = json.dumps(obj, separators=(",", ":"), default=_json_default)
         with self._lock:
             if self._closed:
@@ -203,7 +219,11 @@ class MissionWriter(FlightSink):
 
     def _flush_loop(self) -> None:
         while not self._stop.wait(self._flush_interval):
-            self.flush()
+            try:
+                self.flush()
+            except Exception as err:  # noqa: BLE001 - no thread dies unseen: the next call raises it
+                self._error = err
+                return
 
     def __enter__(self) -> "MissionWriter":
         return self
@@ -252,6 +272,7 @@ class MissionRecord:
     truncated: bool = False  # the last line was cut off (crash, power cut, copy in progress)
     lines: int = 0
     notes: list[str] = field(default_factory=list)
+    replans: list[dict[str, Any]] = field(default_factory=list)  # the `replan` lines: t, plan, detail
 
     @property
     def complete(self) -> bool:
@@ -315,6 +336,7 @@ class MissionRecord:
         sp_rows: dict[int, list[list[float]]] = defaultdict(list)
         telemetry: dict[str, dict[int, list[list[Any]]]] = defaultdict(lambda: defaultdict(list))
         events: list[dict[str, Any]] = []
+        replans: list[dict[str, Any]] = []
         for obj in objs[1:]:
             kind = obj.get("k")
             if kind == "sp":
@@ -329,12 +351,14 @@ class MissionRecord:
                 fleet = obj
             elif kind == "plan":
                 plan = obj["plan"]
+            elif kind == "replan":
+                replans.append(obj)
             elif kind == "end":
                 end = obj
         setpoints = {sid: np.asarray(rows, dtype=float) for sid, rows in sorted(sp_rows.items())}
         return cls(path=path, header=objs[0], fleet=fleet, plan=plan, setpoints=setpoints,
                    telemetry={f: dict(v) for f, v in telemetry.items()}, events=events, end=end,
-                   truncated=truncated, lines=len(objs), notes=notes)
+                   truncated=truncated, lines=len(objs), notes=notes, replans=replans)
 
 
 def read_maybe_gzipped(path: Path) -> bytes:

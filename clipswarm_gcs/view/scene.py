@@ -74,7 +74,7 @@ def vehicle_frame(s: VehicleState, origin: Sequence[float], now: float) -> dict[
     age = s.link_age(now)
     return {"sysid": s.sysid, "p": point(None if s.ned is None else ned_to_enu(np.asarray(s.ned), origin)),
             "sp": point(None if s.setpoint is None else ned_to_enu(np.asarray(s.setpoint[:3]), origin)),
-            "mode": s.mode, "armed": s.armed, "status": s.status, "light": None if s.light is None else s.light.hex,
+            "mode": s.mode, "armed": s.armed, "status": s.status.value, "light": None if s.light is None else s.light.hex,
             "battery": None if s.battery_pct is None else round(s.battery_pct),
             "link_s": None if math.isinf(age) else round(age, 2),
             "err": None if s.error_m is None else round(s.error_m, 2), "faults": list(s.faults)}
