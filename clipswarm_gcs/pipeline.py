@@ -25,7 +25,7 @@ from rich.table import Table
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.fleet_file import FleetConfig, Home, fleet_document
 from clipswarm_gcs.fleet.display import FleetDisplay
-from clipswarm_gcs.fleet.events import FlightFeed
+from clipswarm_gcs.fleet.events import FlightFeed, FlightSink
 from clipswarm_gcs.fleet.manager import FleetManager, FlightInterrupted, FlightOptions, FlightReport, check_flyable
 from clipswarm_gcs.fleet.preflight import PreflightCheck, StartState
 from clipswarm_gcs.fleet.stream import PlanPath
@@ -221,13 +221,13 @@ async def fly_fleet(config: FleetConfig, feed: FlightFeed, options: FlightOption
 
 def run_flight(config: FleetConfig, fleet_path: Path | None, fleet_text: str,
                make_plan: Callable[[StartState], Plan], mission_dir: Path, options: FlightOptions,
-               meta: dict[str, Any], console: Console, live: bool = True, view: ViewAt | None = None
-               ) -> MissionResult:
+               meta: dict[str, Any], console: Console, live: bool = True, view: ViewAt | None = None,
+               sinks: Sequence[FlightSink] = ()) -> MissionResult:
     """Fly one mission into `mission_dir/record.jsonl`, with the fake fleet if the file asks for one,
-    and a live web view of it if `view` says where to serve one."""
+    a live web view of it if `view` says where to serve one, and the caller's own `sinks` (best effort)."""
     record = MissionWriter(mission_dir / RECORD_NAME, meta=meta)
     record.fleet(fleet_path, fleet_text, config.to_dict())
-    feed = FlightFeed(record.now, [record])
+    feed = FlightFeed(record.now, [record, *sinks])
     outcome, report = "crashed", None
     try:
         with simulated_fleet_for(config, mission_dir, console), contextlib.ExitStack() as viewing:

@@ -15,14 +15,16 @@ from typing import Any
 import yaml
 
 from clipswarm_gcs.colour import SHOW_WHITE, Colour
+from clipswarm_gcs.frames import GeoPoint
 from clipswarm_gcs.mission.analysis import closest_flown
 from clipswarm_gcs.mission.record import MissionRecord
-from clipswarm_gcs.sitl.fake.fleet import free_udp_ports
+from clipswarm_gcs.sitl.fake.fleet import VehicleSpec, free_udp_ports
 
 ORIGIN = {"lat": 47.397742, "lon": 8.545594, "alt": 488.0}
 FAST_PX4 = {"MPC_TKO_SPEED": 3.0, "MPC_Z_VEL_MAX_DN": 3.0, "MPC_LAND_SPEED": 2.0, "MPC_LAND_ALT2": 2.0,
             "COM_DISARM_LAND": 1.0}
 """Quick take-offs and landings, so that a whole flight takes seconds, not minutes."""
+ORIGIN_POINT = GeoPoint(ORIGIN["lat"], ORIGIN["lon"], ORIGIN["alt"])
 MIN_SEPARATION = 2.0
 
 
@@ -132,3 +134,12 @@ def last_value(rec: MissionRecord, field: str, sysid: int) -> Any:
 
 def ever(rec: MissionRecord, field: str, sysid: int, value: Any) -> bool:
     return any(r[1] == value for r in rec.telemetry.get(field, {}).get(sysid, []))
+
+
+def fake_vehicles(fleet: Path, params: dict[int, dict[str, float]] | None = None) -> list[VehicleSpec]:
+    """The fake vehicles of a fleet file written without a `sitl` section: each on its port and home,
+    with the quick take-off and landing and its own `params`."""
+    return [VehicleSpec(sysid=v["sysid"], gcs_port=int(v["url"].rsplit(":", 1)[1]),
+                        home_offset_m=(v["home"]["north"], v["home"]["east"]),
+                        params={**FAST_PX4, **(params or {}).get(v["sysid"], {})})
+            for v in yaml.safe_load(fleet.read_text())["vehicles"]]

@@ -15,18 +15,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from fly_support import FAST_PX4, ORIGIN, diamond_file, ever, last_value, min_separation_flown, only_record, \
-    run_cli, run_cli_at_phase, write_fleet
+from fly_support import FAST_PX4, ORIGIN_POINT, diamond_file, ever, fake_vehicles, last_value, \
+    min_separation_flown, only_record, run_cli, run_cli_at_phase, write_fleet
 
 from clipswarm_gcs.formation.types import Formation
-from clipswarm_gcs.frames import GeoPoint
 from clipswarm_gcs.mission.analysis import closest_flown, tracking_errors
 from clipswarm_gcs.sitl.fake.fleet import FakeFleet, VehicleSpec
 
 pytestmark = pytest.mark.flight
 
 SYSIDS = [1, 2, 3, 4, 5]
-ORIGIN_POINT = GeoPoint(ORIGIN["lat"], ORIGIN["lon"], ORIGIN["alt"])
 
 
 @pytest.fixture
@@ -52,15 +50,6 @@ def assert_others_down_safely(rec, others):
         assert last_value(rec, "armed", sid) is False, sid
     assert set(others) <= set(rec.end["summary"]["landed"])
     assert min_separation_flown(rec) > 1.5
-
-
-def fake_vehicles(fleet: Path, params: dict[int, dict[str, float]] | None = None) -> list[VehicleSpec]:
-    """The fake vehicles of a fleet file written without a `sitl` section: each on its port and home,
-    with the quick take-off and landing and its own `params`."""
-    return [VehicleSpec(sysid=v["sysid"], gcs_port=int(v["url"].rsplit(":", 1)[1]),
-                        home_offset_m=(v["home"]["north"], v["home"]["east"]),
-                        params={**FAST_PX4, **(params or {}).get(v["sysid"], {})})
-            for v in yaml.safe_load(fleet.read_text())["vehicles"]]
 
 
 def test_link_lost_mid_flight(tmp_path, formation):
