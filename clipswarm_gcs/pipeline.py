@@ -27,6 +27,7 @@ from clipswarm_gcs.fleet_file import FleetConfig, Home, fleet_document
 from clipswarm_gcs.fleet.display import FleetDisplay
 from clipswarm_gcs.fleet.events import FlightFeed, FlightSink
 from clipswarm_gcs.fleet.manager import FleetManager, FlightInterrupted, FlightOptions, FlightReport, check_flyable
+from clipswarm_gcs.fleet.policy import Policy
 from clipswarm_gcs.fleet.preflight import PreflightCheck, StartState
 from clipswarm_gcs.fleet.stream import PlanPath
 from clipswarm_gcs.formation.types import Formation
@@ -35,6 +36,7 @@ from clipswarm_gcs.mission.record import RECORD_NAME, MissionRecord, MissionWrit
 from clipswarm_gcs.mission.report import print_errors
 from clipswarm_gcs.planning.export import write_outputs
 from clipswarm_gcs.planning.types import Plan
+from clipswarm_gcs.reformer import ShowReform
 
 if TYPE_CHECKING:
     from clipswarm_gcs.sitl.fake.fleet import FakeFleet
@@ -175,12 +177,15 @@ def simulated_fleet_for(config: FleetConfig, mission_dir: Path, console: Console
 
 async def fly_fleet(config: FleetConfig, feed: FlightFeed, options: FlightOptions,
                     make_plan: Callable[[StartState], Plan], mission_dir: Path, console: Console,
-                    live: bool = True, on_start: Callable[[FleetManager], None] | None = None) -> FlightReport:
+                    live: bool = True, on_start: Callable[[FleetManager], None] | None = None,
+                    show: ShowReform | None = None) -> FlightReport:
     """Connect, preflight, plan from the real positions, export, record, fly.
 
     Everything the flight tells goes to `feed` (the record and a caller's sinks) and to the screen's
     table, the plan too (`FlightSink.plan`) before anything is armed; `on_start` gets the manager
-    before it connects, whose `states()` are every connected vehicle's latest state."""
+    before it connects, whose `states()` are every connected vehicle's latest state. Under the
+    `reform` policy, with the `show` to re-form, vehicles that fail preflight stay on the ground and
+    the others fly the show re-drawn for them (if at least `show.min_vehicles` are left)."""
     async with FleetManager(config, feed, options) as fm:
         display = FleetDisplay(fm.states, feed.now, console=console, enabled=live,
                                warn_error_m=options.max_deviation_m / 2)
@@ -199,21 +204,30 @@ async def fly_fleet(config: FleetConfig, feed: FlightFeed, options: FlightOption
                 feed.message(f"connecting to {len(config.vehicles)} vehicles ...")
                 await fm.connect()
                 checks = await fm.preflight()
-                if not all(c.ok for c in checks):
+                failed = [c for c in checks if not c.ok]
+                reforming = show is not None and options.policy is Policy.REFORM
+                if failed and not (reforming and len(checks) - len(failed) >= config.show.min_vehicles):
                     await fm.refuse_preflight(checks)
                     console.print(preflight_table(checks))
-                    bad = [f"{c.name}: {', '.join(c.problems)}" for c in checks if not c.ok]
-                    raise UserError(f"preflight failed for {len(bad)} of {len(checks)} vehicles, nothing was "
-                                    f"armed: {'; '.join(bad[:5])}")
+                    bad = [f"{c.name}: {', '.join(c.problems)}" for c in failed]
+                    short = (f" ({len(checks) - len(failed)} left, the show needs show.min_vehicles "
+                             f"{config.show.min_vehicles})" if reforming else "")
+                    raise UserError(f"preflight failed for {len(bad)} of {len(checks)} vehicles{short}, nothing "
+                                    f"was armed: {'; '.join(bad[:5])}")
                 feed.message("preflight ok; planning from the vehicles' positions ...")
                 feed.phase("planning", 0.0)
                 # Planning and its export take seconds: off the loop, so telemetry keeps flowing.
                 plan = await asyncio.to_thread(make_plan, fm.start_state())
+                if failed:
+                    assert show is not None
+                    console.print(preflight_table(checks))
+                    fm.drop_before_show(failed)
+                    plan = await asyncio.to_thread(show.before_take_off, plan, [c.sysid for c in checks if c.ok])
                 feed.plan(plan.to_dict())
                 await asyncio.to_thread(write_outputs, plan, mission_dir)  # refuses an unsafe plan
                 feed.message(f"plan: {plan.duration:.0f} s, {int(plan.active.sum())} vehicles fly; "
                              f"{', '.join(p.name for p in plan.phases)}")
-                return await fm.fly(PlanPath(plan))
+                return await fm.fly(PlanPath(plan), None if show is None else show.reformer(plan))
             finally:
                 painter.cancel()
                 await asyncio.gather(painter, return_exceptions=True)
@@ -222,7 +236,7 @@ async def fly_fleet(config: FleetConfig, feed: FlightFeed, options: FlightOption
 def run_flight(config: FleetConfig, fleet_path: Path | None, fleet_text: str,
                make_plan: Callable[[StartState], Plan], mission_dir: Path, options: FlightOptions,
                meta: dict[str, Any], console: Console, live: bool = True, view: ViewAt | None = None,
-               sinks: Sequence[FlightSink] = ()) -> MissionResult:
+               sinks: Sequence[FlightSink] = (), show: ShowReform | None = None) -> MissionResult:
     """Fly one mission into `mission_dir/record.jsonl`, with the fake fleet if the file asks for one,
     a live web view of it if `view` says where to serve one, and the caller's own `sinks` (best effort)."""
     record = MissionWriter(mission_dir / RECORD_NAME, meta=meta)
@@ -239,7 +253,8 @@ def run_flight(config: FleetConfig, fleet_path: Path | None, fleet_text: str,
                 watching = viewing.enter_context(serve_live(fleet_scene(config, mission_dir.name), *view, console))
                 feed.add(watching)
                 on_start = watching.watch
-            report = asyncio.run(fly_fleet(config, feed, options, make_plan, mission_dir, console, live, on_start))
+            report = asyncio.run(fly_fleet(config, feed, options, make_plan, mission_dir, console, live, on_start,
+                                           show))
         outcome = report.outcome
     except UserError as err:
         outcome = "refused"
@@ -274,10 +289,17 @@ def print_result(result: MissionResult, config: FleetConfig, console: Console) -
         if r.unaccounted:
             console.print(f"NOT landed or out of reach: {', '.join(names[s] for s in r.unaccounted)}; "
                           "their own failsafe is in charge: check them", style="bold red")
-        console.print(f"{result.outcome}: {len(r.landed)} landed and disarmed; "
+        for sid, why in r.dropped.items():
+            console.print(f"dropped out: {names[sid]}: {why}", style="yellow")
+        for sink in r.failed_sinks:
+            console.print(f"{sink} failed in flight and was dropped (the record says why)", style="yellow")
+    console.print(f"mission record: {result.mission_dir / RECORD_NAME}")
+    if r is not None:
+        dropped = (f"; {len(r.dropped)} dropped out ({', '.join(names[s] for s in r.dropped)}), the show went on "
+                   "without them" if r.dropped and result.outcome == "completed" else "")
+        console.print(f"{result.outcome}: {len(r.landed)} landed and disarmed{dropped}; "
                       f"{int(r.streamed.get('ticks', 0))} setpoint ticks at {r.streamed.get('rate_hz', 0):g} Hz "
                       f"({int(r.streamed.get('late_ticks', 0))} late)")
-    console.print(f"mission record: {result.mission_dir / RECORD_NAME}")
 
 
 def fly_show(prompts: Sequence[str], fleet_path: Path | None, *, formation_paths: Sequence[Path],
@@ -311,7 +333,7 @@ def fly_show(prompts: Sequence[str], fleet_path: Path | None, *, formation_paths
             **({"formation": saved[0]} if len(saved) == 1 else {"formations": saved}),
             "policy": options.policy.value, "rate_hz": options.rate_hz}
     result = run_flight(config, fleet_path, text, lambda start: plan_for(config, formations, start), mission_dir,
-                        options, meta, console, live, view)
+                        options, meta, console, live, view, show=ShowReform(config, formations))
     print_result(result, config, console)
     return result
 

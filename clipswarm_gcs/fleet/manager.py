@@ -25,7 +25,7 @@ import math
 import signal
 from collections.abc import Awaitable, Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -275,6 +275,14 @@ class FleetManager:
         await asyncio.gather(*(v.stop_health() for v in self.vehicles.values()))
         return checks
 
+    def drop_before_show(self, failed: list[PreflightCheck]) -> None:
+        """Vehicles that failed preflight stay on the ground, unarmed, and the show goes on without them."""
+        for c in failed:
+            self._flight.dropped[c.sysid] = f"preflight: {', '.join(c.problems)}"
+            self.feed.event("dropped", sysids=[c.sysid], reason=self._flight.dropped[c.sysid], plan_t=None)
+        self.feed.message(f"{', '.join(c.name for c in failed)} failed preflight and stay on the ground; the show "
+                          "is re-drawn for the others", "bold yellow")
+
     def _interrupted_on_ground(self) -> None:
         """Before arming, Ctrl-C just stops (faults of vehicles on the ground wait for `fly`)."""
         if self._faults.interrupt_pending():
@@ -304,6 +312,10 @@ class FleetManager:
         missing = [s for s in path.sysids if s not in self.vehicles]
         if missing:
             raise UserError(f"the plan flies vehicles {missing} that are not connected; re-plan for this fleet")
+        if self.options.policy is Policy.REFORM and reformer is None:
+            self.options = replace(self.options, policy=Policy.DEFAULT)
+            self.feed.message("this flight has no formations to re-draw (a re-flown record): the default policy "
+                              "answers its faults", "yellow")
         self._flying = [self.vehicles[s] for s in path.sysids]  # the others stay on the ground, unarmed
         self._flight.flying = set(path.sysids)
         lights = Lights(self._flying, self.feed)

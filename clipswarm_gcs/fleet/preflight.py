@@ -85,8 +85,11 @@ def check_vehicle(s: VehicleState, config: FleetConfig, options: FlightOptions, 
 
 
 def start_of(s: VehicleState, config: FleetConfig) -> tuple[np.ndarray, np.ndarray]:
-    """(NED origin, position) of a vehicle in the show frame, from its GPS and local position."""
-    assert s.ned is not None
+    """(NED origin, position) of a vehicle in the show frame, from its GPS and local position; a vehicle
+    with no position yet (it failed preflight, and stays on the ground) at its home in the fleet file."""
+    if s.ned is None:
+        home = config.homes()[config.sysids.index(s.sysid)]
+        return home, home.copy()
     o = config.show.origin
     if o is not None and s.global_pos is not None:
         lat, lon, amsl, _ = s.global_pos
