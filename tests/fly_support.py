@@ -89,15 +89,26 @@ def run_cli_at_phase(args: list[str], missions: Path, when: str, act: Callable[[
                      timeout: float = HANG_S) -> subprocess.CompletedProcess[str]:
     """Start the CLI, `act` on it once its record reports phase `when` (a flight's event, not a time),
     and wait for it to end; it is never left running."""
+    return run_cli_at_phases(args, missions, [(when, act)], timeout)
+
+
+def run_cli_at_phases(args: list[str], missions: Path,
+                      acts: list[tuple[str, Callable[[subprocess.Popen[str]], None]]],
+                      timeout: float = HANG_S) -> subprocess.CompletedProcess[str]:
+    """Start the CLI and run each (phase, act) in turn: an act once the record reports its phase after the
+    previous act's (a flight's events, not times); wait for it to end; it is never left running."""
     proc = subprocess.Popen(cli(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "COLUMNS": "160"})
     try:
         deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline and proc.poll() is None:
+        seen, todo = 0, list(acts)
+        while todo and time.monotonic() < deadline and proc.poll() is None:
             records = list(missions.glob("*/record.jsonl"))
-            if records and f'"phase":"{when}"' in records[0].read_text():
-                act(proc)
-                break
+            text = records[0].read_text() if records else ""
+            at = text.find(f'"phase":"{todo[0][0]}"', seen)
+            if at >= 0:
+                todo.pop(0)[1](proc)
+                seen = at + 1
             time.sleep(0.1)
         out, err = proc.communicate(timeout=max(1.0, deadline - time.monotonic()))
     finally:

@@ -50,9 +50,9 @@ class FlightSink:
     def plan(self, plan: dict[str, Any]) -> None:
         """The plan about to be flown (`Plan.to_dict()`), once made from where the vehicles stand."""
 
-    def replan(self, plan: dict[str, Any], **detail: Any) -> None:
-        """A plan that replaces the one flown from now on (the show re-formed for the vehicles left), with
-        what made it: who dropped out, the plan time it starts from, how long planning took."""
+    def replan(self, plan: dict[str, Any]) -> None:
+        """A plan that replaces the one flown from now on: the show re-formed for the vehicles left (a
+        `reformed` event says who dropped, from which plan time, and how long planning took)."""
 
 
 SinkFailure = Callable[[FlightSink, Exception], None]
@@ -122,5 +122,5 @@ class FlightFeed(FlightSink):
     def plan(self, plan: dict[str, Any]) -> None:
         self._each("plan", plan)
 
-    def replan(self, plan: dict[str, Any], **detail: Any) -> None:
-        self._each("replan", plan, **detail)
+    def replan(self, plan: dict[str, Any]) -> None:
+        self._each("replan", plan)

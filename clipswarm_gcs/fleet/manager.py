@@ -581,8 +581,9 @@ class FleetManager:
             self._faults.report(FaultEvent(Fault.REFORM_FAILED, None, result.reason))
             self._faults.raise_pending()
         assert result.path is not None and result.plan is not None
-        self.feed.replan(result.plan, dropped=sorted(self._flight.dropped), from_plan_t=round(t, 3),
-                         seconds=seconds, **result.detail)
+        self.feed.replan(result.plan)
+        self.feed.event("reformed", vehicles=[v.sysid for v in flying], dropped=sorted(self._flight.dropped),
+                        from_plan_t=round(t, 3), seconds=seconds, **result.detail)
         self.feed.message(f"show re-formed for {len(flying)} vehicles in {seconds:.2f} s", "bold yellow")
         self._path = result.path
         self._stream.fly(result.path)

@@ -12,8 +12,8 @@ Line kinds (`k`):
     header  format, version, created (unix s), t0_unix, meta
     fleet   path, text (the fleet file as written), config (validated, as a dict)
     plan    plan (the planner's JSON dict)
-    replan  t, plan, detail: a plan flown from then on instead (the show re-formed after drop-outs:
-            who dropped, the plan time it left, how long planning took, the new assignment)
+    replan  t, plan: a plan flown from then on instead (the show re-formed after drop-outs; the
+            `reformed` event beside it says who dropped, from which plan time, and how long it took)
     sp      rows [t, sysid, plan_t, n, e, d, vn, ve, vd, an, ae, ad]: setpoints sent (local NED,
             m, m/s, m/s^2; plan_t null while a vehicle holds a fixed point; records made before
             acceleration feed-forward have no an, ae, ad)
@@ -59,6 +59,11 @@ TELEMETRY_FIELDS: dict[str, tuple[str, ...]] = {
     "link": ("connected",),
 }
 """Telemetry fields and the names of their values, in row order after (t, sysid)."""
+
+TOLD_EVENTS = ("fault", "policy", "link_lost", "link_back", "homeward", "land_delayed", "policy_land",
+               "command_failed", "refused", "interrupted", "touchdown", "past_allowance", "takeoff_again",
+               "dropped", "reformed", "sink_failed", "task_failed")
+"""Events the live run told people of, which a replay (its text and its view) tells again."""
 
 SETPOINT_COLUMNS = ("t", "plan_t", "n", "e", "d", "vn", "ve", "vd", "an", "ae", "ad")
 """The float columns of a setpoint row, in row order (sysid comes second, after t)."""
@@ -129,8 +134,8 @@ class MissionWriter(FlightSink):
     def plan(self, plan: dict[str, Any]) -> None:
         self._write_now({"k": "plan", "plan": plan})
 
-    def replan(self, plan: dict[str, Any], **detail: Any) -> None:
-        self._write_now({"k": "replan", "t": round(self.now(), DECIMALS["t"]), "plan": plan, "detail": detail})
+    def replan(self, plan: dict[str, Any]) -> None:
+        self._write_now({"k": "replan", "t": round(self.now(), DECIMALS["t"]), "plan": plan})
 
     def event(self, what: str, sysid: int | None = None, **detail: Any) -> None:
         """A state change or a decision: written and flushed at once (events are rare)."""
@@ -272,7 +277,7 @@ class MissionRecord:
     truncated: bool = False  # the last line was cut off (crash, power cut, copy in progress)
     lines: int = 0
     notes: list[str] = field(default_factory=list)
-    replans: list[dict[str, Any]] = field(default_factory=list)  # the `replan` lines: t, plan, detail
+    replans: list[dict[str, Any]] = field(default_factory=list)  # the `replan` lines: t, plan
 
     @property
     def complete(self) -> bool:

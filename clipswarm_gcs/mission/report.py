@@ -27,7 +27,7 @@ from clipswarm_gcs.frames import heading_axes, ned_to_enu
 from clipswarm_gcs.mission.analysis import (ClosestPair, TrackingError, closest_flown, closest_planned, flown_enu,
                                             lights_flown, lights_shown, plan_times, require_plan, touchdowns,
                                             tracking_allowance, tracking_errors, vehicle_errors)
-from clipswarm_gcs.mission.record import MissionRecord
+from clipswarm_gcs.mission.record import TOLD_EVENTS, MissionRecord
 from clipswarm_gcs.planning.types import Plan
 
 
@@ -219,8 +219,7 @@ def replay_report(path: Path, *, out: Path | None, plots: bool, animation: Path 
                   f"{len(rec.sysids)} vehicles, {sum(len(s) for s in rec.setpoints.values())} setpoints, "
                   f"{sum(len(r) for f in rec.telemetry.values() for r in f.values())} telemetry samples")
     for e in rec.events:
-        if e["what"] in ("fault", "policy", "link_lost", "link_back", "refused", "command_failed", "past_allowance",
-                        "takeoff_again"):
+        if e["what"] in TOLD_EVENTS and e["what"] != "touchdown":  # touchdowns: in the table below
             who = f"vehicle {e['sysid']}" if e.get("sysid") is not None else "fleet"
             detail = ", ".join(f"{k}={v}" for k, v in e["detail"].items())
             console.print(f"  t={e['t']:7.2f}  {e['what']:<14} {who}: {detail}", highlight=False)

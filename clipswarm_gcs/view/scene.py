@@ -23,17 +23,13 @@ from clipswarm_gcs.fleet.vehicle import VehicleState
 from clipswarm_gcs.fleet_file import FleetConfig
 from clipswarm_gcs.frames import ned_to_enu
 from clipswarm_gcs.mission.analysis import TRACK_GAP_S, flown_positions, lights_flown, plan_times
-from clipswarm_gcs.mission.record import MissionRecord
+from clipswarm_gcs.mission.record import TOLD_EVENTS, MissionRecord
 from clipswarm_gcs.planning.types import Plan
 
 VIEW_HZ = 10.0
 """Frames a second, live and in a replay: the page needs no more to look smooth at show speeds."""
 MESSAGES_KEPT = 12
 """Latest messages a frame carries (decisions, faults, warnings)."""
-MESSAGE_EVENTS = ("fault", "policy", "link_lost", "link_back", "homeward", "land_delayed", "policy_land",
-                  "command_failed", "refused", "interrupted", "touchdown", "past_allowance",
-                  "takeoff_again")
-"""Record events a replay shows as messages, as the live run showed them."""
 
 
 def point(p: Iterable[float] | None) -> list[float] | None:
@@ -154,4 +150,4 @@ def record_frames(rec: MissionRecord, hz: float = VIEW_HZ) -> dict[str, Any]:
             "phase": [phase_names.index(p) for p in phase_at], "phases": phase_names,
             "light": [c.hex for c in lights_flown(plan, followed)],
             "progress": [round(float(np.clip((t - path.start) / span, 0.0, 1.0)), 4) for t in reached],
-            "messages": [[round(e["t"], 2), *event_text(e)] for e in rec.events if e["what"] in MESSAGE_EVENTS]}
+            "messages": [[round(e["t"], 2), *event_text(e)] for e in rec.events if e["what"] in TOLD_EVENTS]}
