@@ -6,9 +6,11 @@ configurations (ground -> formation, formation -> formation, formation -> home) 
 synchronised phases:
 
 1. leave (`takeoff` from the ground): each vehicle moves along its start's normal to its cruise
-   start. From the ground that is straight up, to the altitude of its target plus its layer.
-2. cruise (`transit`, `transition`, `return`): every vehicle on its straight line, one common
-   jerk-limited profile (CAPT), all arriving together.
+   start. From the ground that is straight up, to the altitude of its target plus its layer;
+   from starts in the air (a show re-formed in flight) along the normal of the shape the fleet
+   is in, by its layer alone.
+2. cruise (`transit`, `transition`, `return`; `reform` from starts in the air): every vehicle on
+   its straight line, one common jerk-limited profile (CAPT), all arriving together.
 3. arrive (`approach`, `descend`): along the goal's normal into the goal.
 
 The way home ends in a `descend` straight down to a low hover `LAND_HOVER_M` over each home,
@@ -41,9 +43,9 @@ from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.fleet_file import FleetConfig, Limits
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.planning.assign import METHODS, Method, assign
-from clipswarm_gcs.planning.geometry import UP, place_formation
+from clipswarm_gcs.planning.geometry import UP, PlacedFormation, place_formation
 from clipswarm_gcs.planning.safety import check
-from clipswarm_gcs.planning.trajectory import Motion, capt_move, hold, line_moves
+from clipswarm_gcs.planning.trajectory import Motion, brake, capt_move, hold, line_moves
 from clipswarm_gcs.planning.types import Phase, Plan
 
 MAX_LAYERS = 8
@@ -94,34 +96,58 @@ def cruise_conflicts(starts: np.ndarray, goals: np.ndarray, min_sep: float, bloc
     return np.concatenate(found)
 
 
+def column_crossings(starts: np.ndarray, goals: np.ndarray, columns: np.ndarray, radius: float) -> np.ndarray:
+    """(n,) segments from `starts` to `goals` that enter a keep-out column (`safety.in_keep_out`) of
+    `radius`, standing below each of `columns` (D, 3) up to `radius` above it. Exact: a segment is
+    horizontally inside a column on one interval of its parameter, and its altitude is linear in it.
+    A segment that starts inside a column and moves away from it is leaving it, which does not count."""
+    a = starts[:, None, :2] - columns[None, :, :2]  # (n, D, 2)
+    d = np.broadcast_to((goals - starts)[:, None, :2], a.shape)
+    dd, ad = (d * d).sum(-1), (a * d).sum(-1)
+    cc = (a * a).sum(-1) - radius**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        root = np.sqrt(np.maximum(ad * ad - dd * cc, 0.0))
+        lo = np.where(dd > 0, (-ad - root) / dd, np.where(cc < 0, 0.0, np.inf))
+        hi = np.where(dd > 0, (-ad + root) / dd, np.where(cc < 0, 1.0, -np.inf))
+    lo, hi = np.clip(lo, 0.0, 1.0), np.clip(hi, 0.0, 1.0)
+    z0, dz, top = starts[:, None, 2], (goals - starts)[:, None, 2], columns[None, :, 2] + radius
+    low = np.minimum(z0 + lo * dz, z0 + hi * dz) <= top
+    leaving = (cc < 0) & (ad >= 0) & (z0 <= top)  # inside already, moving out
+    return ((lo < hi) & low & ~leaving).any(axis=1) if len(columns) else np.zeros(len(starts), bool)
+
+
 def choose_layers(starts: np.ndarray, goals: np.ndarray, step_s: np.ndarray, step_g: np.ndarray,
-                  moving: np.ndarray, min_sep: float) -> np.ndarray:
-    """A layer per vehicle such that no two cruise segments pass nearer than `min_sep`.
+                  moving: np.ndarray, min_sep: float, keep_out: np.ndarray | None = None) -> np.ndarray:
+    """A layer per vehicle such that no two cruise segments pass nearer than `min_sep`, nor any through
+    a keep-out column around `keep_out` (D, 3) (`column_crossings`, radius `min_sep`).
 
     Segment i runs from starts[i] + layer * step_s[i] to goals[i] + layer * step_g[i]. Vehicles
     without conflicts keep layer 0; the others, most conflicted first, each take the lowest layer
-    whose segment clears every vehicle already placed (exact test), or, if none of MAX_LAYERS
-    does, the one that comes closest (the safety check then reports it).
+    whose segment clears every vehicle already placed and every column (exact tests), or, if none
+    of MAX_LAYERS does, the one that comes closest (the safety check then reports it).
     """
     n = len(starts)
     layer = np.zeros(n, int)
     pairs = cruise_conflicts(starts, goals, min_sep)
-    if len(pairs) == 0:
+    columns = np.zeros((0, 3)) if keep_out is None else np.asarray(keep_out, float).reshape(-1, 3)
+    crossing = column_crossings(starts, goals, columns, min_sep)
+    if len(pairs) == 0 and not crossing.any():
         return layer
-    degree = np.bincount(pairs.ravel(), minlength=n)
+    degree = np.bincount(pairs.ravel(), minlength=n) + crossing
     involved = np.flatnonzero((degree > 0) & moving)
     placed = np.ones(n, bool)
     placed[involved] = False
     c_s, c_g = starts.copy(), goals.copy()
     for v in involved[np.argsort(-degree[involved], kind="stable")]:
-        best = (-np.inf, 0)
+        best = (False, -np.inf, 0)
         for k in range(MAX_LAYERS):
             s, g = starts[v] + k * step_s[v], goals[v] + k * step_g[v]
             gap = closest_approach(s - c_s[placed], (g - c_g[placed]) - (s - c_s[placed])).min(initial=np.inf)
-            best = max(best, (gap, -k))
-            if gap >= min_sep:
+            clear = not column_crossings(s[None], g[None], columns, min_sep)[0]
+            best = max(best, (clear, gap, -k))
+            if gap >= min_sep and clear:
                 break
-        layer[v] = -best[1]
+        layer[v] = -best[2]
         c_s[v], c_g[v] = starts[v] + layer[v] * step_s[v], goals[v] + layer[v] * step_g[v]
         placed[v] = True
     return layer
@@ -140,12 +166,13 @@ class Move:
 def layered_move(starts: np.ndarray, goals: np.ndarray, limits: Limits, *, dt: float, layer_spacing: float,
                  start_normal: np.ndarray, goal_normal: np.ndarray, start_offset: np.ndarray | None = None,
                  goal_offset: np.ndarray | None = None, moving: np.ndarray | None = None, repair: bool = True,
-                 velocities: np.ndarray | None = None, arrive_limits: Limits | None = None) -> Move:
+                 velocities: np.ndarray | None = None, arrive_limits: Limits | None = None,
+                 keep_out: np.ndarray | None = None) -> Move:
     """Move vehicles from `starts` to `goals` (n, 3), both in the show frame, in three phases.
 
     Cruise endpoints: starts + (start_offset + layer * layer_spacing) * start_normal, and the same
     at the goal side. Vehicles not `moving` stay put (and count as obstacles). `arrive_limits`
-    (default `limits`) time the arrival.
+    (default `limits`) time the arrival; cruises keep out of the columns below `keep_out`.
     """
     n = len(starts)
     moving = np.ones(n, bool) if moving is None else moving
@@ -157,13 +184,29 @@ def layered_move(starts: np.ndarray, goals: np.ndarray, limits: Limits, *, dt: f
     c_s = np.where(m, starts + off_s[:, None] * n_s, starts)
     c_g = np.where(m, goals + off_g[:, None] * n_g, starts)
     step_s, step_g = np.where(m, layer_spacing * n_s, 0.0), np.where(m, layer_spacing * n_g, 0.0)
-    layer = (choose_layers(c_s, c_g, step_s, step_g, moving, limits.checked_separation + MARGIN) if repair
+    layer = (choose_layers(c_s, c_g, step_s, step_g, moving, limits.checked_separation + MARGIN, keep_out) if repair
              else np.zeros(n, int))
     c_s, c_g = c_s + layer[:, None] * step_s, c_g + layer[:, None] * step_g
     end = np.where(m, goals, starts)
     return Move(leave=line_moves(starts, c_s, limits, dt, velocities),
                 cruise=capt_move(c_s, c_g, limits, dt),
                 arrive=line_moves(c_g, end, arrive_limits or limits, dt), layers=layer)
+
+
+def over_columns(starts: np.ndarray, hovers: np.ndarray, moving: np.ndarray, keep_out: np.ndarray | None,
+                 limits: Limits) -> float:
+    """How far (m) the fleet must rise for every vehicle's way home, level to over its home, to pass over
+    the keep-out columns it would cross; 0 if none does, or if rising that far would break the ceiling."""
+    if keep_out is None or not len(keep_out) or not moving.any():
+        return 0.0
+    columns = np.asarray(keep_out, float).reshape(-1, 3)
+    level = np.column_stack([hovers[:, :2], starts[:, 2]])
+    radius = limits.checked_separation + MARGIN
+    crossing = column_crossings(starts, level, columns, radius) & moving
+    if not crossing.any():
+        return 0.0
+    height = float((columns[:, 2].max() + radius + MARGIN - starts[crossing, 2]).max())
+    return height if starts[moving, 2].max() + height <= limits.max_altitude else 0.0
 
 
 class Timeline:
@@ -197,22 +240,31 @@ class Timeline:
         return pos, vel, phases
 
 
-def plan_show(fleet: FleetConfig, formations: list[Formation], options: PlanOptions = PlanOptions(),
+def plan_show(fleet: FleetConfig, formations: list[Formation | PlacedFormation], options: PlanOptions = PlanOptions(),
               starts: np.ndarray | None = None, velocities: np.ndarray | None = None,
-              timings: dict[str, float] | None = None) -> Plan:
+              timings: dict[str, float] | None = None, airborne: np.ndarray | None = None,
+              keep_out: np.ndarray | None = None) -> Plan:
     """Plan the fleet through `formations` and back home; `starts`/`velocities` (N, 3) default to
     everyone at rest at home (show frame). The returned plan carries its safety report.
-    `timings`, if given, receives the seconds spent in assignment, trajectories and safety check."""
+
+    Formations already placed in the show frame (a re-formed show's) are flown as they are.
+    `airborne`, for starts in the air (re-planning in flight), is the direction (3,) the fleet
+    leaves them along: the normal of the shape it is in, up where it is in none. The plan then
+    brakes everyone to a stop on the lines they fly (`brake`, if they move), and its first move
+    is `leave`, `reform`, `approach` instead of the take-off; with no formation left it flies
+    straight home, first climbing as one over the `keep_out` columns on the way (`climb`). `keep_out` (D, 3) are vehicles lost in the air, checked as
+    `safety.check`'s keep-out columns. `timings`, if given, receives the seconds spent in
+    assignment, trajectories and safety check."""
     clock = timings if timings is not None else {}
     for stage in ("assignment", "trajectories", "safety"):
         clock[stage] = 0.0
     start = perf_counter()
-    if not formations:
+    if not formations and airborne is None:
         raise UserError("no formation to plan; give a prompt or --formation FILE")
     show, limits = fleet.show, fleet.limits
     dt = 1.0 / show.sample_hz
     homes = fleet.homes()
-    placed = [place_formation(f, show, limits) for f in formations]
+    placed = [f if isinstance(f, PlacedFormation) else place_formation(f, show, limits) for f in formations]
     counts = sorted({len(p.targets) for p in placed})
     if len(counts) > 1:
         raise UserError(f"the formations have {', '.join(map(str, counts))} points; every formation of a show "
@@ -222,15 +274,21 @@ def plan_show(fleet: FleetConfig, formations: list[Formation], options: PlanOpti
         raise UserError(f"start positions have shape {current.shape}, the fleet needs {homes.shape}")
     n = len(homes)
     timeline = Timeline(current, dt)
-    common = dict(dt=dt, layer_spacing=show.layer_spacing, repair=options.repair)
+    common = dict(dt=dt, layer_spacing=show.layer_spacing, repair=options.repair, keep_out=keep_out)
 
     assignment: list[list[int]] = []
     layers: list[list[int]] = []
-    active = np.zeros(n, bool)
-    normal: np.ndarray = UP
+    takeoff = airborne is None
+    active = np.zeros(n, bool) if takeoff else np.ones(n, bool)
+    normal: np.ndarray = UP if takeoff else np.asarray(airborne, float)
+    pending = velocities  # the first move starts from them
+    if not takeoff and velocities is not None:  # in the air: stop on the lines flown, then re-form from there
+        stop = brake(current, np.asarray(velocities, float), limits, dt)
+        timeline.add("brake", stop)
+        current, pending = stop.end, None
     for k, shape in enumerate(placed):
         t0 = perf_counter()
-        if k == 0:  # takeoff climbs to each target's altitude, so only the horizontal part is to choose
+        if k == 0 and takeoff:  # takeoff climbs to each target's altitude, so only the horizontal part is to choose
             target = assign(current[:, :2], shape.targets[:, :2], options.assignment)
             active = target >= 0
         else:
@@ -239,15 +297,16 @@ def plan_show(fleet: FleetConfig, formations: list[Formation], options: PlanOpti
         clock["assignment"] += perf_counter() - t0
         goals = current.copy()
         goals[active] = shape.targets[target[active]]
-        if k == 0:
+        if k == 0 and takeoff:
             move = layered_move(current, goals, limits, start_normal=UP, goal_normal=shape.normal,
                                 start_offset=np.where(active, goals[:, 2] - current[:, 2], 0.0),
-                                moving=active, velocities=velocities, **common)
+                                moving=active, velocities=pending, **common)
             names = ("takeoff", "transit", "approach")
         else:
             move = layered_move(current, goals, limits, start_normal=normal, goal_normal=shape.normal,
-                                moving=active, **common)
-            names = ("leave", "transition", "approach")
+                                moving=active, velocities=pending, **common)
+            names = ("leave", "reform" if k == 0 else "transition", "approach")
+        pending = None
         timeline.add_move(names, move, k)
         timeline.add("hold", hold(goals, show.hold, dt), k)
         assignment.append(target.tolist())
@@ -255,10 +314,15 @@ def plan_show(fleet: FleetConfig, formations: list[Formation], options: PlanOpti
         current, normal = goals, shape.normal
 
     hover = homes + np.where(active, LAND_HOVER_M, 0.0)[:, None] * UP
+    height = over_columns(current, hover, active, keep_out, limits)
+    if height > 0:  # the whole fleet rises as one, so no two come nearer, to fly home over the columns
+        timeline.add("climb", line_moves(current, current + height * np.where(active, 1.0, 0.0)[:, None] * UP,
+                                         limits, dt, pending))
+        current, pending = current + height * np.where(active, 1.0, 0.0)[:, None] * UP, None
     landing = limits.model_copy(update={"max_speed_down": min(limits.max_speed_down, LAND_DESCENT_M_S)})
     move = layered_move(current, hover, limits, start_normal=normal, goal_normal=UP,
                         goal_offset=np.where(active, current[:, 2] - hover[:, 2], 0.0), moving=active,
-                        arrive_limits=landing, **common)
+                        velocities=pending, arrive_limits=landing, **common)
     timeline.add_move(("leave", "return", "descend"), move, None)
     timeline.add("land", line_moves(hover, homes, landing, dt))
     layers.append(move.layers.tolist())
@@ -273,7 +337,7 @@ def plan_show(fleet: FleetConfig, formations: list[Formation], options: PlanOpti
                 options={"assignment": options.assignment, "repair": options.repair, "layers": layers},
                 fleet=fleet.to_dict())
     t0 = perf_counter()
-    plan.safety = check(plan.positions, plan.velocities, plan.sample_hz, limits)
+    plan.safety = check(plan.positions, plan.velocities, plan.sample_hz, limits, keep_out)
     clock["safety"] = perf_counter() - t0
     clock["trajectories"] = perf_counter() - start - clock["assignment"] - clock["safety"]
     return plan

@@ -8,7 +8,11 @@ fixed rate of at least 10 Hz), not at how the planner made them, and checks for 
 - speeds: horizontal, climb and descent, by finite differences of the positions;
 - acceleration: finite differences of the velocities (magnitude);
 - floor: no sideways motion below `min_altitude` (Skybrush's rule: take off and land vertically);
-- ceiling: altitude at most `max_altitude`; geofence: inside the polygon, if one is set.
+- ceiling: altitude at most `max_altitude`; geofence: inside the polygon, if one is set;
+- keep-out columns, if given: vehicles lost in the air come down straight below where they were
+  lost, so no vehicle comes within `checked_separation` horizontally of one at or below its
+  altitude plus `checked_separation` (`in_keep_out`). A vehicle that starts inside a column (it
+  flew just below the lost one) may be there only until it first leaves it.
 
 Finite differences average over a sample interval, so they never exceed the true extremes of
 a smooth trajectory; a small relative tolerance absorbs rounding. Each violation names the
@@ -42,6 +46,7 @@ KINDS = {  # kind -> (what is measured, unit, how the value compares with the li
     "floor": ("altitude while moving sideways", "m", "<"),
     "ceiling": ("altitude", "m", ">"),
     "geofence": ("distance outside the geofence", "m", ">"),
+    "keep_out": ("horizontal distance to a lost vehicle's column", "m", "<"),
 }
 
 
@@ -160,8 +165,33 @@ def _separation(positions: np.ndarray, times: np.ndarray, min_sep: float):
     return closest, best, violations
 
 
-def check(positions: np.ndarray, velocities: np.ndarray, sample_hz: float, limits: Limits) -> SafetyReport:
-    """Check sampled trajectories (T, N, 3) (show frame, sample k at k / sample_hz) against `limits`."""
+def in_keep_out(points: np.ndarray, columns: np.ndarray, limits: Limits) -> tuple[np.ndarray, np.ndarray]:
+    """Which `points` (..., 3) lie in which keep-out column (D, 3), and their horizontal distance to it:
+    two (..., D) arrays. A column stands on the ground below a lost vehicle's position, within
+    `checked_separation` of it horizontally, up to `checked_separation` above it (it is coming down)."""
+    columns = np.asarray(columns, float).reshape(-1, 3)
+    across = np.linalg.norm(points[..., None, :2] - columns[:, :2], axis=-1)
+    below = points[..., None, 2] <= columns[:, 2] + limits.checked_separation
+    return (across < limits.checked_separation * (1 - REL_TOL) - 2 * RESOLUTION) & below, across
+
+
+def _keep_out(positions: np.ndarray, times: np.ndarray, columns: np.ndarray, limits: Limits) -> list[Violation]:
+    """One violation per vehicle and column it is inside, but for the stretch before it first leaves
+    a column it started in (it was flying just below the vehicle that was lost)."""
+    inside, across = in_keep_out(positions, columns, limits)  # (T, N, D)
+    n_t = len(positions)
+    first_out = np.where((~inside).any(axis=0), np.argmax(~inside, axis=0), n_t)  # (N, D)
+    leaving = (np.arange(n_t)[:, None, None] < first_out) & (first_out < n_t)
+    broken = inside & ~leaving
+    return [v for d in range(inside.shape[2])
+            for v in _per_vehicle("keep_out", broken[..., d], across[..., d], times, limits.checked_separation,
+                                  worst_is_min=True)]
+
+
+def check(positions: np.ndarray, velocities: np.ndarray, sample_hz: float, limits: Limits,
+          keep_out: np.ndarray | None = None) -> SafetyReport:
+    """Check sampled trajectories (T, N, 3) (show frame, sample k at k / sample_hz) against `limits`,
+    and, if given, against the keep-out columns below the vehicles lost at `keep_out` (D, 3)."""
     if sample_hz < 10:
         raise ValueError(f"the safety check needs samples at 10 Hz or more, got {sample_hz} Hz")
     n_t, n = positions.shape[:2]
@@ -194,6 +224,8 @@ def check(positions: np.ndarray, velocities: np.ndarray, sample_hz: float, limit
         out_by = np.zeros(outside.shape)
         out_by[outside] = distance_to_polygon(positions[..., :2][outside], fence)
         violations += _per_vehicle("geofence", outside, out_by, times, 0.0)
+    if keep_out is not None and len(keep_out):
+        violations += _keep_out(positions, times, keep_out, limits)
 
     def peak(a: np.ndarray) -> float:
         return float(a.max()) if a.size else 0.0

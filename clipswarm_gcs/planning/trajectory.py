@@ -10,6 +10,7 @@ each `s_k` a scalar ruckig profile (piecewise constant jerk). Three kinds are bu
   landings and layer changes), computed once to find the slowest, then again with ruckig's
   `minimum_duration` set to it so that all arrive together. A vehicle that starts moving
   (re-planning in flight) gets a 3-axis profile from its current velocity instead.
+- `brake`: everyone stops along its velocity, one common profile (re-planning in flight).
 - `hold`: nobody moves.
 
 Phase durations are rounded up to the sample grid, so phase boundaries are samples.
@@ -193,6 +194,26 @@ def line_moves(starts: np.ndarray, goals: np.ndarray, limits: Limits, dt: float,
             axis[moving_fast, k] = 1.0
             terms.append((Profiles.from_pieces(axes[k]), axis))
     return Motion(duration, base, tuple(terms))
+
+
+def brake(positions: np.ndarray, velocities: np.ndarray, limits: Limits, dt: float) -> Motion:
+    """Everyone brakes to a stop along its velocity with one common profile: position p + sigma(t) * v,
+    sigma' going from 1 to 0 (jerk-limited, as hard as the fastest vehicle may). Every pair's relative
+    motion is then a straight line, as in a CAPT cruise; braking a CAPT cruise keeps its lines."""
+    fastest = float(np.linalg.norm(velocities, axis=1).max(initial=0.0))
+    if fastest < 1e-3:
+        return Motion(0.0, positions.copy())
+    a, j = limits.max_acceleration / fastest, limits.max_jerk / fastest  # on sigma, whose speed starts at 1
+    t_j = min(a / j, math.sqrt(1.0 / j))  # jerk phases; a plateau of the peak deceleration if it is reached
+    peak = j * t_j
+    t_a = 1.0 / peak - t_j
+    v1 = 1.0 - peak * t_j / 2
+    p1 = t_j - j * t_j**3 / 6
+    v2, p2 = v1 - peak * t_a, p1 + v1 * t_a - peak * t_a**2 / 2
+    end = t_a + 2 * t_j
+    pieces = [(0.0, 0.0, 1.0, 0.0, -j), (t_j, p1, v1, -peak, 0.0), (t_j + t_a, p2, v2, -peak, j),
+              (end, (end) / 2, 0.0, 0.0, 0.0)]  # symmetric speed profile: the distance is half the time
+    return Motion(_on_grid(end, dt), positions.copy(), ((Profiles.from_pieces([pieces]), velocities.copy()),))
 
 
 def hold(positions: np.ndarray, duration: float, dt: float) -> Motion:

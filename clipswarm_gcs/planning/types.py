@@ -44,7 +44,9 @@ class Phase:
 
     name: takeoff, transit, approach (into a formation's layer), hold, leave (out to a layer),
     transition (between formations), return, descend (to a low hover over home), land (PX4's,
-    from that hover). `formation`: index of the formation flown to or held. `layers`: number of
+    from that hover); a show re-formed in flight starts with brake (to a stop on the lines flown)
+    and reform (its cruise to the first formation left), and may climb (the whole fleet, over
+    lost vehicles, before its return). `formation`: index of the formation flown to or held. `layers`: number of
     layers the move used (1: everyone on the straight line).
     """
 
