@@ -19,6 +19,7 @@ root of the area the outline encloses, so they compare across sizes.
 from __future__ import annotations
 
 import functools
+from dataclasses import replace
 from typing import Sequence
 
 import cv2
@@ -441,6 +442,14 @@ def lay_on_outline(loops: Outline, robots: int, contour: ContourKind, spacing: f
         loops = own
     raise LayoutError(f"the robots re-placed on the {contour} outline do not settle on an outline of their own "
                       f"in {SETTLE_ROUNDS} rounds")
+
+
+def relaid(formation: Formation, robots: int, spacing: float = 0.0) -> Formation:
+    """The same shape lit by `robots` robots, laid on the formation's own outline by `lay_on_outline`'s
+    rules (`spacing` in canvas units): what a show re-draws when vehicles drop out."""
+    contour = formation.contour
+    positions = lay_on_outline(formation_outline(formation.positions, contour), robots, contour, spacing)
+    return replace(formation, positions=positions)
 
 
 def outline_corners(loops: Outline, robots: int, spacing: float = 0.0) -> list[tuple[int, int]]:
