@@ -32,7 +32,8 @@ from typing import Any, Literal
 from urllib.parse import urlsplit
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, NonNegativeFloat, PositiveFloat, ValidationError, model_validator
+from pydantic import (BaseModel, ConfigDict, Field, NonNegativeFloat, PositiveFloat, PositiveInt, ValidationError,
+                      model_validator)
 
 from clipswarm_gcs import px4
 from clipswarm_gcs.documents import load_document
@@ -107,6 +108,9 @@ class ShowGeometry(_Model):
       vehicles apart; at least `limits.min_separation`.
     - `hold`: seconds in each formation; `sample_hz`: rate of the stored trajectories;
       `csv_fps`: rate of the Skybrush CSV export.
+    - `min_vehicles`: the fewest vehicles the show goes on with when some drop out (before
+      take-off or in flight): the formations are re-drawn for those left, and with fewer the
+      fleet lands.
     """
 
     origin: GeoPoint | None = None
@@ -119,6 +123,7 @@ class ShowGeometry(_Model):
     hold: NonNegativeFloat = 10.0
     sample_hz: float = Field(default=10.0, ge=10.0, le=100.0)
     csv_fps: PositiveFloat = 4.0
+    min_vehicles: PositiveInt = 3
 
 
 TRACKED_LIMITS = {"max_acceleration": 2.0, "max_jerk": 3.0, "max_speed_down": 1.5}
