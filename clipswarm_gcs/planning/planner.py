@@ -30,6 +30,10 @@ layer whose cruise clears every vehicle already placed (exact test). For horizon
 free layer always exists, as layers k apart stay k * layer_spacing apart vertically all through
 the cruise. Whatever the planner did, the sampled plan then goes through the independent safety
 check (`safety.check`).
+
+Re-planned in flight, the fleet first brakes on the lines it flies (one common profile, so every
+pair's relative motion stays a straight line), and keeps out of the columns below vehicles that
+were lost: cruises take layers that avoid them, and the way home first climbs over them.
 """
 
 from __future__ import annotations
@@ -252,9 +256,10 @@ def plan_show(fleet: FleetConfig, formations: list[Formation | PlacedFormation],
     leaves them along: the normal of the shape it is in, up where it is in none. The plan then
     brakes everyone to a stop on the lines they fly (`brake`, if they move), and its first move
     is `leave`, `reform`, `approach` instead of the take-off; with no formation left it flies
-    straight home, first climbing as one over the `keep_out` columns on the way (`climb`). `keep_out` (D, 3) are vehicles lost in the air, checked as
-    `safety.check`'s keep-out columns. `timings`, if given, receives the seconds spent in
-    assignment, trajectories and safety check."""
+    straight home. `keep_out` (D, 3) are where vehicles were lost: the plan keeps out of the
+    columns below them (`safety.check`), its cruises by their layers, its way home by first
+    climbing, the fleet as one, over those it would cross (`climb`). `timings`, if given,
+    receives the seconds spent in assignment, trajectories and safety check."""
     clock = timings if timings is not None else {}
     for stage in ("assignment", "trajectories", "safety"):
         clock[stage] = 0.0
@@ -281,11 +286,10 @@ def plan_show(fleet: FleetConfig, formations: list[Formation | PlacedFormation],
     takeoff = airborne is None
     active = np.zeros(n, bool) if takeoff else np.ones(n, bool)
     normal: np.ndarray = UP if takeoff else np.asarray(airborne, float)
-    pending = velocities  # the first move starts from them
     if not takeoff and velocities is not None:  # in the air: stop on the lines flown, then re-form from there
         stop = brake(current, np.asarray(velocities, float), limits, dt)
-        timeline.add("brake", stop)
-        current, pending = stop.end, None
+        timeline.add("brake", stop, 0 if placed else None)
+        current = stop.end
     for k, shape in enumerate(placed):
         t0 = perf_counter()
         if k == 0 and takeoff:  # takeoff climbs to each target's altitude, so only the horizontal part is to choose
@@ -300,13 +304,12 @@ def plan_show(fleet: FleetConfig, formations: list[Formation | PlacedFormation],
         if k == 0 and takeoff:
             move = layered_move(current, goals, limits, start_normal=UP, goal_normal=shape.normal,
                                 start_offset=np.where(active, goals[:, 2] - current[:, 2], 0.0),
-                                moving=active, velocities=pending, **common)
+                                moving=active, velocities=velocities, **common)
             names = ("takeoff", "transit", "approach")
         else:
             move = layered_move(current, goals, limits, start_normal=normal, goal_normal=shape.normal,
-                                moving=active, velocities=pending, **common)
+                                moving=active, **common)
             names = ("leave", "reform" if k == 0 else "transition", "approach")
-        pending = None
         timeline.add_move(names, move, k)
         timeline.add("hold", hold(goals, show.hold, dt), k)
         assignment.append(target.tolist())
@@ -316,13 +319,13 @@ def plan_show(fleet: FleetConfig, formations: list[Formation | PlacedFormation],
     hover = homes + np.where(active, LAND_HOVER_M, 0.0)[:, None] * UP
     height = over_columns(current, hover, active, keep_out, limits)
     if height > 0:  # the whole fleet rises as one, so no two come nearer, to fly home over the columns
-        timeline.add("climb", line_moves(current, current + height * np.where(active, 1.0, 0.0)[:, None] * UP,
-                                         limits, dt, pending))
-        current, pending = current + height * np.where(active, 1.0, 0.0)[:, None] * UP, None
+        lifted = current + np.where(active, height, 0.0)[:, None] * UP
+        timeline.add("climb", line_moves(current, lifted, limits, dt))
+        current = lifted
     landing = limits.model_copy(update={"max_speed_down": min(limits.max_speed_down, LAND_DESCENT_M_S)})
     move = layered_move(current, hover, limits, start_normal=normal, goal_normal=UP,
                         goal_offset=np.where(active, current[:, 2] - hover[:, 2], 0.0), moving=active,
-                        velocities=pending, arrive_limits=landing, **common)
+                        arrive_limits=landing, **common)
     timeline.add_move(("leave", "return", "descend"), move, None)
     timeline.add("land", line_moves(hover, homes, landing, dt))
     layers.append(move.layers.tolist())

@@ -9,12 +9,12 @@ plan flies straight home.
 
 A vehicle lost in the air comes down below where it was lost: the new plan is checked against a
 keep-out column under each (`safety.in_keep_out`), and its cruises take layers that keep out of
-them (`planner.choose_layers`). No formation point may lie in a column. A vertical shape that one
-cuts is moved in depth, along its normal, until none does: seen from the audience it stays where
-it was, whole. In a horizontal one (or a vertical one no such move clears) the points inside are
-left out rather than the shape moved or turned, so the audience keeps seeing the shape where it
-was, dark only around the lost light: laid for that many more vehicles, the rest of the outline
-stays as evenly lit as without the column.
+them (`planner.choose_layers`). No formation point may lie in a column. A shape that one cuts is
+moved along its normal until none does, a vertical one in depth, a horizontal one up: seen from
+the audience it stays where it was, whole. Where no such move clears it (the ceiling, the
+geofence) the points inside are left out rather than the shape turned, so the audience keeps
+seeing it where it was, dark only around the lost lights: laid for that many more vehicles, the
+rest of the outline stays as evenly lit as without the columns.
 """
 
 from __future__ import annotations
@@ -28,7 +28,8 @@ import numpy as np
 
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.fleet_file import FleetConfig, Home
-from clipswarm_gcs.formation.layout import LayoutError, relaid
+from clipswarm_gcs.formation.layout import (ON_OUTLINE, LayoutError, distance_to_outline, formation_outline,
+                                            outline_unit, relaid)
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.planning.geometry import UP, PlacedFormation, place_formation, required_spacing
 from clipswarm_gcs.planning.planner import PlanOptions, plan_show
@@ -39,7 +40,7 @@ from clipswarm_gcs.polygon import points_in_polygon
 LAYOUT_TRIES = 6
 """Layouts tried per formation, each for more vehicles in the share the last one left clear of keep-out columns."""
 MOVE_STEPS = 4
-"""Most layer spacings a vertical shape is moved in depth to clear the lost vehicles' columns."""
+"""Most layer spacings a shape is moved along its normal to clear the lost vehicles' columns."""
 SHAPE_PHASES = ("approach", "hold")
 """Phases in which the fleet is in its formation's plane: a re-formed plan leaves along that plane's normal."""
 
@@ -104,7 +105,7 @@ def reform_on_ground(plan: Plan, formations: Sequence[Formation], ready: Sequenc
     (preflight, arming, take-off): the whole show from their homes, every formation re-laid for them."""
     rows = {s: i for i, s in enumerate(plan.sysids)}
     homes = plan.homes
-    grounded = {s: homes[i] for s, i in rows.items() if s not in set(ready) and plan.active[i]}
+    grounded = {s: homes[i] for s, i in rows.items() if s not in set(ready)}
     return _replan(plan, formations, list(range(len(formations))), ready, homes[[rows[s] for s in ready]], None,
                    None, grounded, fleet, options)
 
@@ -125,9 +126,9 @@ def _replan(plan: Plan, formations: Sequence[Formation], kept: list[int], sysids
     except (LayoutError, UserError) as err:
         return Reform(None, kept, timings, f"the formations cannot be re-drawn for {len(sysids)} vehicles: {err}")
     timings["layout"] = perf_counter() - t0
-    if airborne is not None and airborne[2] == 0:  # a vertical shape's: leave on the side the fleet goes next,
+    if airborne is not None and airborne[2] == 0:  # a vertical shape's normal: leave on the side the fleet
         ahead = (shapes[0].targets if shapes else config.homes()).mean(axis=0) - starts.mean(axis=0)
-        airborne = airborne if airborne @ ahead >= 0 else -airborne  # so that no layer turns back through a column
+        airborne = airborne if airborne @ ahead >= 0 else -airborne  # goes next, no layer turning back
     try:
         new = plan_show(config, shapes, options, starts=starts, velocities=velocities, timings=timings,
                         airborne=airborne, keep_out=columns)
@@ -137,21 +138,25 @@ def _replan(plan: Plan, formations: Sequence[Formation], kept: list[int], sysids
 
 
 def _placed(formation: Formation, vehicles: int, fleet: FleetConfig, columns: np.ndarray) -> PlacedFormation:
-    """`formation` for `vehicles` (re-laid on its outline if it has more points) in the show frame, with no
-    point in a keep-out column: a vertical shape moved clear along its normal (`_moved_clear`), else laid for
-    as many more as fell in one and those left out, keeping of the points clear of every column the farthest."""
+    """`formation` for `vehicles` in the show frame (re-laid on its outline if it has more points), no point
+    of it in a keep-out column: moved clear along its normal (`_moved_clear`), or else laid for more vehicles
+    and the points in columns left out (of those clear, the ones on the outline first, then the farthest
+    from the columns)."""
     show, limits = fleet.show, fleet.limits
     robots = min(vehicles, formation.robots)
     spacing = required_spacing(show, limits) * float(np.ptp(formation.positions, axis=0).max())
+    outline = formation_outline(formation.positions, formation.contour) if len(columns) else []
     count = robots
     for _ in range(LAYOUT_TRIES):
-        placed = place_formation(formation if count == formation.robots else relaid(formation, count, spacing),
-                                 show, limits)
+        laid = formation if count == formation.robots else relaid(formation, count, spacing)
+        placed = place_formation(laid, show, limits)
         inside, across = in_keep_out(placed.targets, columns, limits)
         free = np.flatnonzero(~inside.any(axis=1))
-        if len(free) >= robots:
-            clearance = across[free].min(axis=1, initial=np.inf)
-            keep = np.sort(free[np.argsort(-clearance, kind="stable")[:robots]])
+        if len(free) == len(placed.targets):
+            return placed
+        if len(free) >= robots:  # the lights on the outline first, then those farthest from the columns
+            dark = distance_to_outline(laid.positions[free], outline) > ON_OUTLINE * outline_unit(outline)
+            keep = np.sort(free[np.lexsort((-across[free].min(axis=1), dark))[:robots]])
             return replace(placed, targets=placed.targets[keep])
         moved = _moved_clear(placed, columns, fleet) if count == robots else None
         if moved is not None:
@@ -161,17 +166,16 @@ def _placed(formation: Formation, vehicles: int, fleet: FleetConfig, columns: np
 
 
 def _moved_clear(placed: PlacedFormation, columns: np.ndarray, fleet: FleetConfig) -> PlacedFormation | None:
-    """A vertical shape moved along its normal (towards the homes first) by the fewest layer spacings that
-    take every point out of every keep-out column, inside the geofence; None for a horizontal shape or if
-    `MOVE_STEPS` do not.
+    """The shape moved along its normal (a vertical one towards the homes first, a horizontal one up) by the
+    fewest layer spacings that take every point out of every keep-out column, inside the altitude band and
+    the geofence; None if `MOVE_STEPS` do not.
 
-    A column cuts a vertical shape in a strip from its lost light down to the ground: leaving those points
-    out would darken a third of a diamond that lost its top, and the vehicles below it would stay in the
-    strip. Moved a few metres in depth the audience sees the whole shape where it was. Its normal then
-    points the way it moved, so that vehicles needing layers queue on the side away from the columns.
+    A column cuts a vertical shape in a strip from its lost light down to the ground, a horizontal one in a
+    disc: leaving those points out would darken a third of a diamond that lost its top, or a corner that
+    lost two lights. Moved a few metres in depth (up, for a horizontal one) the audience sees the whole shape
+    where it was. Its normal then points the way it moved, so that vehicles needing layers queue on the side
+    away from the columns.
     """
-    if placed.plane != "vertical":
-        return None
     limits, step = fleet.limits, fleet.show.layer_spacing * placed.normal
     side = 1.0 if step @ (fleet.homes().mean(axis=0) - placed.targets.mean(axis=0)) >= 0 else -1.0
     fence = None if limits.geofence is None else np.asarray(limits.geofence, float)
@@ -179,6 +183,7 @@ def _moved_clear(placed: PlacedFormation, columns: np.ndarray, fleet: FleetConfi
         for sign in (side, -side):
             targets = placed.targets + sign * k * step
             if not in_keep_out(targets, columns, limits)[0].any() and \
+                    limits.min_altitude <= targets[:, 2].min() and targets[:, 2].max() <= limits.max_altitude and \
                     (fence is None or points_in_polygon(targets[:, :2], fence).all()):
                 return replace(placed, targets=targets, normal=sign * placed.normal)
     return None

@@ -1,0 +1,82 @@
+"""Benchmark re-forming a show: 12, 50, 100 and 200 vehicles, two lost mid-hold (target: 100 in under 1 s).
+
+Each case: N vehicles on a 7.5 m ground grid, a show of two outline formations (a diamond, then a
+circle, N points each, horizontal, 40 m north of the launch area, sized to keep the checked
+separation with 10 % to spare), planned; then two vehicles of the diamond are lost half way through its hold and
+the show is re-formed for the N - 2 left (`planning.reform.reform`): both formations re-laid on
+their outlines, moved clear of the lost vehicles' columns, re-assigned, new trajectories from
+where the vehicles are, and the safety check with the keep-out columns. Reported: seconds per
+stage, the total, and whether the new plan passed its check.
+
+    .venv/bin/python scripts/bench_reform.py [--sizes 12 50 100 200] [--repeat 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+from scipy.spatial import cKDTree
+
+from clipswarm_gcs.fleet_file import FleetConfig
+from clipswarm_gcs.formation.shapes import SHAPES, perimeter_points, place
+from clipswarm_gcs.formation.types import CANVAS, Formation
+from clipswarm_gcs.planning.planner import plan_show
+from clipswarm_gcs.planning.reform import Reform, reform
+from clipswarm_gcs.planning.types import Plan
+from clipswarm_gcs.sitl.section import sitl_fleet_config
+
+STAGES = ("layout", "assignment", "trajectories", "safety")
+
+
+def case(n: int) -> tuple[FleetConfig, list[Formation]]:
+    shapes = [Formation(positions=place(perimeter_points(SHAPES[name].polygon, n, 0.1), 0.7 * CANVAS,
+                                        np.full(2, CANVAS / 2)), prompt=f"a {name}", score=0.0)
+              for name in ("diamond", "circle")]
+    # Sized for the checked separation (5 m) and 10 % more between each shape's closest points.
+    size = max(1.1 * 5.0 * np.ptp(f.positions, axis=0).max() / cKDTree(f.positions).query(f.positions, k=2)[0][:, 1].min()
+               for f in shapes)
+    side = int(np.ceil(np.sqrt(n))) * 7.5
+    show = {"plane": "horizontal", "size": float(size), "altitude": 30.0, "center": [0.0, side + 20.0 + size / 2]}
+    return sitl_fleet_config({"sitl": {"kind": "fake", "count": n}, "show": show}), shapes
+
+
+def lose_two(plan: Plan, shapes: list[Formation], fleet: FleetConfig) -> Reform:
+    hold = next(p for p in plan.phases if p.name == "hold")
+    t = (hold.t_start + hold.t_end) / 2
+    pos, vel = plan.state_at(t)
+    lost = [len(plan.sysids) // 3, 2 * len(plan.sysids) // 3]
+    keep = [i for i in range(len(plan.sysids)) if i not in lost]
+    return reform(plan, shapes, t, [plan.sysids[i] for i in keep], pos[keep], vel[keep],
+                  {plan.sysids[i]: pos[i] for i in lost}, fleet)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[12, 50, 100, 200])
+    parser.add_argument("--repeat", type=int, default=3, help="runs per case; the fastest is reported")
+    args = parser.parse_args()
+
+    table = Table(title="re-forming benchmark (seconds)")
+    for col in ("vehicles", *STAGES, "total", "samples", "passes its check"):
+        table.add_column(col, justify="right")
+    for n in args.sizes:
+        fleet, shapes = case(n)
+        plan = plan_show(fleet, shapes)
+        runs = []
+        for _ in range(args.repeat):
+            t0 = time.perf_counter()
+            result = lose_two(plan, shapes, fleet)
+            runs.append((time.perf_counter() - t0, result))
+        total, result = min(runs, key=lambda r: r[0])
+        table.add_row(str(n), *(f"{result.timings.get(k, 0.0):.3f}" for k in STAGES), f"{total:.3f}",
+                      str(len(result.plan.positions)) if result.plan else "-",
+                      "yes" if result.ok else f"NO: {result.reason}")
+    Console(width=160).print(table)
+
+
+if __name__ == "__main__":
+    main()
