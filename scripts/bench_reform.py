@@ -8,7 +8,11 @@ their outlines, moved clear of the lost vehicles' columns, re-assigned, new traj
 where the vehicles are, and the safety check with the keep-out columns. Reported: seconds per
 stage, the total, and whether the new plan passed its check.
 
-    .venv/bin/python scripts/bench_reform.py [--sizes 12 50 100 200] [--repeat 3]
+`--sweep` instead counts how often a 12-vehicle show re-formed after a loss passes its check:
+ten losses (five pairs, mid-transit and mid-hold) in four layouts (horizontal or upright shapes,
+away from or over the launch area), the fleet held still or flying on.
+
+    .venv/bin/python scripts/bench_reform.py [--sizes 12 50 100 200] [--repeat 3] [--sweep]
 """
 
 from __future__ import annotations
@@ -54,11 +58,46 @@ def lose_two(plan: Plan, shapes: list[Formation], fleet: FleetConfig) -> Reform:
                   {plan.sysids[i]: pos[i] for i in lost}, fleet)
 
 
+def sweep() -> Table:
+    """How often a re-formed show passes its check: 12 vehicles (a 7.5 m grid) fly a diamond then a hexagon,
+    36 m across; two are lost (five pairs) half way through the transit or the diamond's hold, the others
+    held still or flying on at their plan speeds; the shapes stand 40 m north of the launch area, or over it."""
+    table = Table(title="re-formed shows that pass their check (of 10)")
+    for col in ("shape", "where", "held still", "flying on"):
+        table.add_column(col, justify="right")
+    pairs = [(3, 7), (0, 11), (5, 6), (1, 9), (2, 10)]
+    for plane, north in (("horizontal", 40.0), ("vertical", 40.0), ("horizontal", 0.0), ("vertical", 0.0)):
+        fleet = sitl_fleet_config({"sitl": {"kind": "fake", "count": 12},
+                                   "show": {"plane": plane, "size": 36.0, "center": [0.0, north]}})
+        shapes = [Formation(positions=place(perimeter_points(SHAPES[name].polygon, 12, 0.1), 0.7 * CANVAS,
+                                            np.full(2, CANVAS / 2)), prompt=f"a {name}", score=0.0)
+                  for name in ("diamond", "hexagon")]
+        plan = plan_show(fleet, shapes)
+        passed = {True: 0, False: 0}
+        for name in ("transit", "hold"):
+            phase = next(p for p in plan.phases if p.name == name)
+            pos, vel = plan.state_at((phase.t_start + phase.t_end) / 2)
+            for lost in pairs:
+                keep = [i for i in range(12) if i not in lost]
+                for moving in (False, True):
+                    result = reform(plan, shapes, (phase.t_start + phase.t_end) / 2, [plan.sysids[i] for i in keep],
+                                    pos[keep], vel[keep] if moving else 0 * vel[keep],
+                                    {plan.sysids[i]: pos[i] for i in lost}, fleet)
+                    passed[moving] += result.ok
+        table.add_row(plane, f"{north:.0f} m north" if north else "over the launch area", str(passed[False]),
+                      str(passed[True]))
+    return table
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[12, 50, 100, 200])
     parser.add_argument("--repeat", type=int, default=3, help="runs per case; the fastest is reported")
+    parser.add_argument("--sweep", action="store_true", help="instead: how often a 12-vehicle re-form passes")
     args = parser.parse_args()
+    if args.sweep:
+        Console(width=160).print(sweep())
+        return
 
     table = Table(title="re-forming benchmark (seconds)")
     for col in ("vehicles", *STAGES, "total", "samples", "passes its check"):
