@@ -236,3 +236,20 @@ def test_a_plan_that_cannot_keep_out_of_a_column_says_why():
     assert not result.ok and result.plan is not None
     assert result.reason.startswith("the re-formed plan fails its safety check: ")
     assert "lost vehicle's column" in result.reason and "\n" not in result.reason
+
+
+def test_a_re_formed_show_re_forms_again():
+    """A second loss re-forms the re-formed plan: its formations are the given ones that `Reform.formations` names."""
+    config, formations = show("horizontal")
+    plan = plan_show(config, formations)
+    first, _, _, lost = drop(plan, formations, config, mid(plan, "transit"))
+    again = first.plan
+    t = mid(again, "hold", 1)
+    pos, vel = again.state_at(t)
+    lost_too = {**dict(zip([plan.sysids[i] for i in DROPPED], lost)), again.sysids[0]: pos[0]}
+    second = reform(again, [formations[k] for k in first.formations], t, again.sysids[1:], pos[1:], vel[1:],
+                    lost_too, config)
+    assert second.ok, second.reason
+    assert [first.formations[k] for k in second.formations] == [1]
+    assert len(second.plan.sysids) == 9 and [len(f["targets"]) for f in second.plan.formations] == [9]
+    assert np.allclose(second.plan.positions[0], pos[1:], atol=2e-4)
