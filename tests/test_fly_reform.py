@@ -41,14 +41,14 @@ def test_a_vehicle_that_fails_preflight_stays_down_and_the_others_fly_the_show_r
     assert [v["sysid"] for v in rec.plan["vehicles"]] == [1, 3, 4, 5]  # the plan flown: the show re-drawn for four
     assert not any(r[1] for r in rec.telemetry["armed"][2])
     landed_and_disarmed(rec, [1, 3, 4, 5])
-    assert "1 dropped out (drone-2)" in result.stdout.strip().splitlines()[-1]
+    assert "1 dropped out (drone-2)" in result.stderr.strip().splitlines()[-1]
 
 
 def test_a_vehicle_that_does_not_take_off_is_left_down_and_the_others_re_form_in_the_air(tmp_path):
     fleet = write_fleet(tmp_path / "fleet.yaml", 5, faults={**WANDER, 4: {"ignore_takeoffs": 5}})
     missions = tmp_path / "missions"
     result = run_cli("fly", "a diamond", "--fleet", str(fleet), "--formation", str(diamond_file(tmp_path / "d.json")),
-                     "--missions", str(missions), "--no-live", "--policy", "reform", "--takeoff-timeout", "12")
+                     "--missions", str(missions), "--no-live", "--policy", "reform")
     rec = completed_flight(result, missions)
     (dropped,) = rec.events_of("dropped")
     assert dropped["detail"]["sysids"] == [4] and "takeoff_failed" in dropped["detail"]["reason"]

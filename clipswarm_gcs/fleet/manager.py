@@ -298,7 +298,9 @@ class FleetManager:
 
     def start_state(self) -> StartState:
         """The vehicles' real origins and positions (show frame): the planner's input."""
-        return start_state([v.state for v in self._ordered()], self.config)
+        start = start_state([v.state for v in self._ordered()], self.config)
+        self._origins = dict(zip(start.sysids, start.origins))  # of every vehicle, in the plan or not
+        return start
 
     def _ordered(self) -> list[Vehicle]:
         return [self.vehicles[s] for s in self.config.sysids if s in self.vehicles]
@@ -322,7 +324,7 @@ class FleetManager:
         self._stream = SetpointStream(self._flying, path, self.feed, self.clock, self.options.rate_hz,
                                       drag=self.config.airframe.drag, lights=lights)
         self._path = path
-        self._origins = origins = dict(path.origins)
+        self._origins = origins = {**self._origins, **path.origins}
         self._watchdog = Watchdog(self._ordered(), self._flight, self.options, self.feed, self._faults.report,
                                   SeparationMonitor(origins, self.config.limits.min_separation),
                                   self._stream.following, self.config.limits.tracking_allowance)
