@@ -122,7 +122,8 @@ _BY_MODE = {(int(m.value[0]), int(m.value[1])): m for m in FlightMode}
 
 
 class OffboardLossAction(IntEnum):
-    """Values of COM_OBL_RC_ACT: what PX4 does when offboard setpoints stop."""
+    """Values of COM_OBL_RC_ACT: what PX4 does when offboard setpoints stop for COM_OF_LOSS_T (failsafe.cpp,
+    `fromOffboardLossActParam`; PX4 main names 2 "Stabilized", earlier releases "Manual")."""
 
     POSITION = 0
     ALTITUDE = 1
@@ -132,6 +133,18 @@ class OffboardLossAction(IntEnum):
     HOLD = 5
     TERMINATE = 6
     DISARM = 7
+
+
+class DataLinkLossAction(IntEnum):
+    """Values of NAV_DLL_ACT: what PX4 does when no ground station heartbeat came for COM_DL_LOSS_T
+    (failsafe.cpp, `gcs_connection_loss_failsafe_mode`; 4 is unused). PX4 ignores the loss while landing."""
+
+    DISABLED = 0
+    HOLD = 1
+    RETURN = 2
+    LAND = 3
+    TERMINATE = 5
+    DISARM = 6
 
 
 class LowBatteryAction(IntEnum):
@@ -158,6 +171,8 @@ _PARAM_LIST = [
     Param("MIS_TAKEOFF_ALT", False, 2.5, "m", "takeoff altitude above home"),
     Param("COM_OF_LOSS_T", False, 1.0, "s", "offboard setpoints older than this are a loss"),
     Param("COM_OBL_RC_ACT", True, OffboardLossAction.POSITION, "", "offboard loss action (OffboardLossAction)"),
+    Param("NAV_DLL_ACT", True, DataLinkLossAction.DISABLED, "", "ground station link loss action (DataLinkLossAction)"),
+    Param("COM_DL_LOSS_T", True, 10, "s", "no ground station heartbeat for this long is a link loss (5-300)"),
     Param("COM_FAIL_ACT_T", False, 5.0, "s", "hold this long before a land/return failsafe acts"),
     Param("COM_DISARM_LAND", False, 2.0, "s", "auto-disarm this long after landing"),
     Param("COM_DISARM_PRFLT", False, 10.0, "s", "auto-disarm if armed this long without taking off"),

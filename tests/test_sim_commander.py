@@ -5,7 +5,7 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from clipswarm_gcs.px4 import FlightMode, LowBatteryAction, OffboardLossAction
+from clipswarm_gcs.px4 import DataLinkLossAction, FlightMode, LowBatteryAction, OffboardLossAction
 from clipswarm_gcs.sitl.fake.commander import ACCEPTED, IN_AIR, LANDING, ON_GROUND, REJECTED, TAKING_OFF, Commander
 from clipswarm_gcs.sitl.fake.dynamics import NAN, Target
 from clipswarm_gcs.sitl.fake.faults import Faults
@@ -179,6 +179,56 @@ def test_ground_station_can_take_over_during_the_failsafe_delay():
     assert sim.c.set_mode(FlightMode.HOLD, sim.t) == ACCEPTED
     sim.run(3.0)
     assert sim.c.mode is FlightMode.HOLD and sim.c.airborne
+
+
+def _hovering_with_a_ground_station(sim: Sim) -> tuple[float, float, float]:
+    """Airborne in Hold, a ground station's heartbeat heard just now; where it hovers."""
+    sim.airborne()
+    sim.c.gcs_heartbeat(sim.t)
+    return tuple(sim.c.body.pos)
+
+
+def test_ground_station_loss_does_nothing_by_default():
+    sim = Sim()
+    _hovering_with_a_ground_station(sim)
+    sim.run(12.0)  # COM_DL_LOSS_T is 10 s
+    assert "Connection to ground station lost" in sim.texts()
+    assert sim.c.mode is FlightMode.HOLD and not sim.c.failsafe and sim.c.airborne
+
+
+def test_ground_station_loss_with_land_action_holds_then_lands_where_it_is():
+    sim = Sim(NAV_DLL_ACT=DataLinkLossAction.LAND, COM_DL_LOSS_T=5, COM_FAIL_ACT_T=2.0)
+    where = _hovering_with_a_ground_station(sim)
+    sim.run(4.9)
+    assert sim.c.mode is FlightMode.HOLD and not sim.c.failsafe
+    sim.run(0.2)
+    assert sim.c.failsafe and sim.c.mode is FlightMode.HOLD
+    sim.run(2.0)
+    assert sim.c.mode is FlightMode.LAND
+    sim.until(lambda: not sim.c.armed, 30)
+    assert sim.c.body.on_ground and math.dist(where[:2], sim.c.body.pos[:2]) < 0.5
+
+
+def test_heartbeats_keep_the_ground_station_link_and_none_ever_heard_is_no_loss():
+    sim = Sim(NAV_DLL_ACT=DataLinkLossAction.LAND, COM_DL_LOSS_T=5)
+    _hovering_with_a_ground_station(sim)
+    for _ in range(8):
+        sim.run(1.0)
+        sim.c.gcs_heartbeat(sim.t)
+    assert sim.c.mode is FlightMode.HOLD and not sim.c.failsafe
+    silent = Sim(NAV_DLL_ACT=DataLinkLossAction.LAND, COM_DL_LOSS_T=5)
+    silent.airborne()
+    silent.run(8.0)
+    assert silent.c.mode is FlightMode.HOLD and not silent.c.failsafe
+
+
+def test_ground_station_loss_while_landing_changes_nothing():
+    sim = Sim(NAV_DLL_ACT=DataLinkLossAction.RETURN, COM_DL_LOSS_T=5, MIS_TAKEOFF_ALT=20.0)
+    _hovering_with_a_ground_station(sim)
+    assert sim.c.set_mode(FlightMode.LAND, sim.t) == ACCEPTED
+    sim.run(6.0)
+    assert "Connection to ground station lost" in sim.texts()
+    assert sim.c.mode is FlightMode.LAND and sim.c.airborne and not sim.c.failsafe
 
 
 def test_return_climbs_flies_home_and_lands():

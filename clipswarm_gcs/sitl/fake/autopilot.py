@@ -23,6 +23,8 @@ What PX4 does and the fake copies (mavlink_receiver.cpp, Commander.cpp):
   count as not set. Setpoints carry no ACK.
 - PARAM protocol: REQUEST_LIST, REQUEST_READ (by name or index) and SET answer
   PARAM_VALUE; unknown names and wrong types get a STATUSTEXT and no PARAM_VALUE.
+- A HEARTBEAT of type GCS is the ground station's link being up (NAV_DLL_ACT
+  acts in `Commander` once COM_DL_LOSS_T passes without one).
 - DO_SET_ACTUATOR (the ground station's light, `px4.rgb_to_actuators`) is ACCEPTED
   and sets the actuator set's outputs (param7 0), whose first three are the
   vehicle's `light`; like PX4, set indices other than 0 change nothing.
@@ -185,6 +187,7 @@ class FakeAutopilot:
             self._streams[msg_id] = _Stream(senders[msg_id], interval, interval, now + phase * interval)
         self._next_due = min(s.next_due for s in self._streams.values())
         self._handlers: dict[int, Callable[[mavlink.MAVLink_message, float], None]] = {
+            M.MAVLINK_MSG_ID_HEARTBEAT: self._on_heartbeat,
             M.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
             M.MAVLINK_MSG_ID_COMMAND_INT: self._on_command_int,
             M.MAVLINK_MSG_ID_SET_MODE: self._on_set_mode,
@@ -473,6 +476,10 @@ class FakeAutopilot:
         self._send_param(msg.param_id)
 
     # --- small protocols ---
+
+    def _on_heartbeat(self, msg: mavlink.MAVLink_message, now: float) -> None:
+        if msg.type == M.MAV_TYPE_GCS:  # what PX4 counts as its link to a ground station (COM_DL_LOSS_T)
+            self.commander.gcs_heartbeat(now)
 
     def _on_ping(self, msg: mavlink.MAVLink_message, now: float) -> None:
         if msg.target_system == 0 and msg.target_component == 0:  # a request, not a reply

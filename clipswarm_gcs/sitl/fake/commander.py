@@ -19,6 +19,9 @@ PX4 behaviour it follows (Commander.cpp, UserModeIntention.cpp, failsafe.cpp):
   position mode (holds; the default), hold, or land/return after holding for
   COM_FAIL_ACT_T. The failsafe mode stays until the ground station picks
   another (the fake does not drop back into offboard by itself).
+- No ground station heartbeat for COM_DL_LOSS_T, once one was heard, is a
+  link loss: NAV_DLL_ACT picks nothing (the default), hold, or land/return
+  after holding for COM_FAIL_ACT_T; PX4 ignores it while landing.
 - GPS lost in flight: land. Battery below BAT_CRIT_THR: no arming, and
   COM_LOW_BAT_ACT decides what happens in flight.
 Home is set where the vehicle arms, in the local frame whose origin is where
@@ -34,7 +37,8 @@ from enum import Enum
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from clipswarm_gcs.px4 import OFFBOARD_MIN_RATE_HZ, FlightMode, LowBatteryAction, OffboardLossAction
+from clipswarm_gcs.px4 import (OFFBOARD_MIN_RATE_HZ, DataLinkLossAction, FlightMode, LowBatteryAction,
+                               OffboardLossAction)
 from clipswarm_gcs.sitl.fake.dynamics import Airframe, Battery, ControlParams, DelayLine, Multicopter, Target
 from clipswarm_gcs.sitl.fake.faults import Faults
 from clipswarm_gcs.sitl.fake.params import ParamStore
@@ -111,6 +115,8 @@ class Commander:
         self._drift = (drift * math.cos(heading), drift * math.sin(heading))
         self._descent_from = now  # when the current auto descent began (its drift counts from then)
         self._setpoint_t: tuple[float, float] | None = None  # arrival of the last two valid setpoints
+        self._gcs_heard: float | None = None  # the last ground station heartbeat; None: none yet
+        self._gcs_lost = False
         self._gps_was_ok = True
         self._limits_version = -1
         self._limits = ControlParams()
@@ -213,6 +219,13 @@ class Commander:
         """The newest offboard setpoint received (the controller acts on it `Airframe.latency` later)."""
         return self._setpoints.newest
 
+    def gcs_heartbeat(self, now: float) -> None:
+        """A ground station's heartbeat arrived (its link is up)."""
+        self._gcs_heard = now
+        if self._gcs_lost:
+            self._gcs_lost = False
+            self._event(mavlink.MAV_SEVERITY_INFO, "Connection to ground station regained")
+
     def setpoint(self, target: Target, now: float) -> None:
         """A valid offboard setpoint arrived."""
         self._setpoints.push(target, now)
@@ -227,6 +240,7 @@ class Commander:
         self._last_update = now
         self._check_gps(now)
         self._check_offboard(now)
+        self._check_datalink(now)
         if self._pending is not None and now >= self._pending[0]:
             self._enter(self._pending[1])
             self._pending = None
@@ -310,6 +324,25 @@ class Commander:
             self._failsafe("offboard signal lost", FlightMode.HOLD, now, delay=False)
         else:  # position (default); altitude and manual fall back to it without RC
             self._failsafe("offboard signal lost", FlightMode.POSCTL, now, delay=False)
+
+    def _check_datalink(self, now: float) -> None:
+        if self._gcs_lost or self._gcs_heard is None or now - self._gcs_heard <= self.params.int("COM_DL_LOSS_T"):
+            return
+        self._gcs_lost = True
+        self._event(mavlink.MAV_SEVERITY_CRITICAL, "Connection to ground station lost")
+        action = self.params.int("NAV_DLL_ACT")
+        landing = self.mode is FlightMode.LAND or (self._pending is not None and self._pending[1] is FlightMode.LAND)
+        if not self.armed or landing or action == DataLinkLossAction.DISABLED:
+            return
+        if action in (DataLinkLossAction.TERMINATE, DataLinkLossAction.DISARM):
+            self._event(mavlink.MAV_SEVERITY_EMERGENCY, "Failsafe activated: no connection to ground station, motors off")
+            self._disarm("Disarmed by failsafe")
+        elif action == DataLinkLossAction.LAND:
+            self._failsafe("no connection to ground station", FlightMode.LAND, now, delay=True)
+        elif action == DataLinkLossAction.RETURN:
+            self._failsafe("no connection to ground station", FlightMode.RETURN, now, delay=True)
+        elif action == DataLinkLossAction.HOLD:
+            self._failsafe("no connection to ground station", FlightMode.HOLD, now, delay=False)
 
     def _check_gps(self, now: float) -> None:
         ok = self.gps_ok(now)
