@@ -34,6 +34,7 @@ from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkConnectio
 
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.fleet.events import FlightFeed
+from clipswarm_gcs.fleet.failsafes import Failsafes
 from clipswarm_gcs.fleet.faults import FaultInbox, FaultStop
 from clipswarm_gcs.fleet.landing import Touchdowns, disarm_landed, land_when_settled
 from clipswarm_gcs.fleet.options import FlightOptions
@@ -108,6 +109,7 @@ class FleetManager:
         self._executor: ThreadPoolExecutor | None = None
         self._previous_executor: ThreadPoolExecutor | None = None
         self._faults = FaultInbox(feed)
+        self._failsafes = Failsafes(feed, lambda v: v.state.link_age(self.clock()) <= self.options.link_timeout_s)
         self._decisions: list[str] = []
         self._lost: set[int] = set()  # out of reach; the watchdog keeps it, the policy reads it
         self._ignored: set[int] = set()
@@ -151,6 +153,7 @@ class FleetManager:
             except (NotImplementedError, RuntimeError):
                 pass
         await self._stop_tasks()
+        await self._failsafes.restore(self.vehicles.values())
         for v in self.vehicles.values():
             await v.stop_telemetry()
         if self._mavsdk is not None:
@@ -241,9 +244,11 @@ class FleetManager:
     async def preflight(self) -> list[PreflightCheck]:
         """Wait (up to the preflight timeout) for every vehicle to be ready; report each one."""
         self._set_phase("preflight")
+        refused = await self._failsafes.apply(self._ordered())
         checks = await wait_until_ready([v.state for v in self._ordered()], self.config, self.options, self.clock,
                                         self._interrupted_on_ground)
         for c in checks:
+            c.problems.extend(refused.get(c.sysid, []))
             self.feed.event("preflight", sysid=c.sysid, ok=c.ok, problems=c.problems,
                             battery_pct=c.battery_pct, home_offset_m=c.home_offset_m)
             self.vehicles[c.sysid].state.status = "ready" if c.ok else "failed"
@@ -301,6 +306,7 @@ class FleetManager:
         finally:
             await self._stop_tasks()
             self._touchdowns.update([v.state for v in self._flying])
+            await self._failsafes.restore(self._flying)
         return self._report(outcome)
 
     async def _stop_tasks(self) -> None:

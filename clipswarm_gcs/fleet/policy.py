@@ -32,6 +32,7 @@ class Fault(str, Enum):
     TAKEOFF_FAILED = "takeoff_failed"
     OFFBOARD_REFUSED = "offboard_refused"
     COMMAND_FAILED = "command_failed"  # any other command a vehicle refused or did not ack
+    DUPLICATE_SYSID = "duplicate_sysid"  # two autopilots answer as one sysid (`identity.py`)
 
 
 class Action(str, Enum):

@@ -2,7 +2,8 @@
 
 A vehicle is ready when its telemetry is fresh, its estimator has local and global position
 and a home, PX4's pre-arm checks pass, its battery is above the minimum, it is on the ground
-and disarmed, and (with a geodetic show origin) it stands near its home in the fleet file.
+and disarmed, it is the only autopilot answering as its sysid (`identity.py`), and (with a
+geodetic show origin) it stands near its home in the fleet file.
 Where it stands, in the show frame, is the planner's input (`StartState`).
 """
 
@@ -72,11 +73,16 @@ def check_vehicle(s: VehicleState, config: FleetConfig, options: FlightOptions, 
         c.problems.append(f"battery {s.battery_pct:.0f}% below {options.min_battery_pct:.0f}%")
     if s.ned is None or s.global_pos is None:
         c.problems.append("no position yet")
+    elif s.identity.duplicate is not None:
+        c.problems.append(s.identity.duplicate.describe(s.sysid))
+    elif not s.identity.settled:
+        c.problems.append("not heard long enough to know it is the only autopilot with its sysid")
     if s.armed:
         c.problems.append("already armed")
     if s.airborne:
         c.problems.append("in the air")
-    if s.ned is not None and s.global_pos is not None and config.show.origin is not None:
+    if s.ned is not None and s.global_pos is not None and config.show.origin is not None \
+            and s.identity.duplicate is None:  # with two, the last position is either one's
         home = config.homes()[config.sysids.index(s.sysid)]
         c.home_offset_m = float(np.linalg.norm(start_of(s, config)[1][:2] - home[:2]))
         if c.home_offset_m > options.home_tolerance_m:

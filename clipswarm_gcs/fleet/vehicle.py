@@ -22,10 +22,12 @@ from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkDirectError, MavlinkMessage
 from mavsdk.asyncio.plugins.offboard import (AccelerationNed, OffboardAsync, OffboardError, PositionNedYaw,
                                              VelocityNedYaw)
+from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync, TelemetryError
 
 from clipswarm_gcs.colour import Colour
 from clipswarm_gcs.fleet.events import FlightSink
+from clipswarm_gcs.fleet.identity import Identity
 from clipswarm_gcs.px4 import AUTOPILOT_COMPONENT_ID
 
 STATUS_TEXTS_KEPT = 3
@@ -82,6 +84,8 @@ class VehicleState:
     faults: list[str] = field(default_factory=list)
     status_texts: deque[str] = field(default_factory=lambda: deque(maxlen=STATUS_TEXTS_KEPT))
     """The vehicle's last status texts: what PX4 said of a command it took and did not carry out."""
+    identity: Identity = field(default_factory=Identity)
+    """Whether one autopilot or two answer as this sysid (`identity.py`)."""
 
     def link_age(self, now: float) -> float:
         return now - self.last_heard
@@ -125,6 +129,7 @@ class Vehicle:
         self.action = ActionAsync(system)
         self.telemetry = TelemetryAsync(system)
         self.offboard = OffboardAsync(system)
+        self.param = ParamAsync(system)
         # The 20 Hz stream is the hot path: the asyncio wrapper hands every call to a
         # thread (about 135 us of CPU each, measured), while the setpoint call itself is
         # a non-blocking store-and-send in the C library (about 10 us). So the streamer
@@ -136,7 +141,7 @@ class Vehicle:
         self._tasks: list[asyncio.Task[None]] = []
         self._health_task: asyncio.Task[None] | None = None
         self._direct: list[tuple[Any, Callable[[Any], None]]] = []
-        self._mavlink: MavlinkDirectAsync | None = None  # for `command_long` only, made at its first use
+        self._mavlink: MavlinkDirectAsync | None = None  # made at its first use
 
     # --- telemetry ------------------------------------------------------------------
     def start_telemetry(self) -> None:
@@ -153,6 +158,9 @@ class Vehicle:
                          tel._plugin.unsubscribe_position_velocity_ned),
                         (tel._plugin.subscribe_position(lambda pos, _: self._on_position(pos)),
                          tel._plugin.unsubscribe_position)]
+        direct = self._direct_plugin()
+        self._direct.append((direct.subscribe_message("GLOBAL_POSITION_INT", lambda m, _: self._on_global_position(m)),
+                             direct.unsubscribe_message))
         feeds: list[tuple[Callable[[], AsyncIterator[Any]], Callable[[Any], None]]] = [
             (tel.subscribe_home, self._on_home),
             (tel.subscribe_battery, self._on_battery),
@@ -238,6 +246,13 @@ class Vehicle:
         self.state.global_pos = values
         self._heard(self._sample("gps", *values))
 
+    def _on_global_position(self, message: MavlinkMessage) -> None:
+        """The sender's own clock and position, which MAVSDK's position leaves out: two autopilots with this
+        sysid give themselves away by them (`identity.py`). GLOBAL_POSITION_INT comes at the position rate."""
+        if message.component_id == AUTOPILOT_COMPONENT_ID:
+            f = json.loads(message.fields_json)
+            self.state.identity.sample(f["time_boot_ms"], f["lat"] / 1e7, f["lon"] / 1e7)
+
     def _on_home(self, home: Any) -> None:
         self.state.home = (home.latitude_deg, home.longitude_deg, home.absolute_altitude_m)
         self._heard(self._clock())
@@ -305,7 +320,7 @@ class Vehicle:
         self._feed.event("command", sysid=self.sysid, command=name)
         try:
             await asyncio.wait_for(call(), timeout)
-        except (ActionError, OffboardError, MavlinkDirectError) as err:
+        except (ActionError, OffboardError, MavlinkDirectError, ParamError) as err:
             result = err.result.name
             raise CommandFailed(self.sysid, name, result, unanswered=result in UNANSWERED_RESULTS) from None
         except asyncio.TimeoutError:
@@ -319,6 +334,20 @@ class Vehicle:
 
     async def set_takeoff_altitude(self, metres: float) -> None:
         await self._command("set_takeoff_altitude", lambda: self.action.set_takeoff_altitude(metres))
+
+    async def get_param_int(self, name: str) -> int:
+        """An INT32 parameter's value (PARAM_REQUEST_READ)."""
+        got: list[int] = []
+
+        async def read() -> None:
+            got[:] = [await self.param.get_param_int(name)]
+
+        await self._command(f"get {name}", read)
+        return got[0]
+
+    async def set_param_int(self, name: str, value: int) -> None:
+        """Set an INT32 parameter (PARAM_SET, answered by its PARAM_VALUE)."""
+        await self._command(f"set {name}={value}", lambda: self.param.set_param_int(name, value))
 
     async def takeoff(self) -> None:
         await self._command("takeoff", self.action.takeoff)
@@ -335,15 +364,22 @@ class Vehicle:
     async def return_to_launch(self) -> None:
         await self._command("return", self.action.return_to_launch)
 
+    def _direct_async(self) -> MavlinkDirectAsync:
+        if self._mavlink is None:
+            self._mavlink = MavlinkDirectAsync(self.system)
+        return self._mavlink
+
+    def _direct_plugin(self) -> Any:
+        """The wrapped mavlink_direct plugin, whose callbacks run on MAVSDK's thread (see `start_telemetry`)."""
+        return self._direct_async()._plugin
+
     async def command_long(self, name: str, fields: dict[str, Any]) -> None:
         """Send a COMMAND_LONG that MAVSDK's plugins do not offer (`fields` as MAVLink names them; None is
-        NaN), through its mavlink_direct plugin, made at the first use; anything but ACCEPTED fails."""
+        NaN), through its mavlink_direct plugin; anything but ACCEPTED fails."""
         message = MavlinkMessage("COMMAND_LONG", 0, 0, self.sysid, AUTOPILOT_COMPONENT_ID,
                                  json.dumps({"target_system": self.sysid, "target_component": AUTOPILOT_COMPONENT_ID,
                                              "confirmation": 0, **fields}))
-        if self._mavlink is None:
-            self._mavlink = MavlinkDirectAsync(self.system)
-        mavlink = self._mavlink
+        mavlink = self._direct_async()
 
         async def send() -> None:
             ack = json.loads((await mavlink.send_command(message)).fields_json)

@@ -3,7 +3,8 @@
 A link is lost when telemetry stops (not by MAVSDK's heartbeat-based state: heartbeats come at
 1 Hz, so on a lossy link three in a row go missing far more often than 1.5 s of 30 Hz telemetry);
 a vehicle following the plan is off track when too far from its setpoint, or out of offboard;
-two vehicles, one in the air, are too close below the minimum separation (`separation.py`).
+two vehicles, one in the air, are too close below the minimum separation (`separation.py`);
+a sysid that two autopilots answer for is a fault too (`identity.py`).
 A vehicle further off its setpoint than the tracking allowance the plan kept room for is no
 fault (the separation check is what guards the pair), but the plan's margin no longer holds
 for it: the first time, a `past_allowance` event says so, into the record and the views.
@@ -46,10 +47,12 @@ class Watchdog:
         self._off_since: dict[int, float] = {}
         self._allowance = allowance  # m: the tracking allowance the plan kept setpoints apart for
         self._past_allowance: set[int] = set()  # vehicles already reported past it
+        self._duplicates: set[int] = set()  # vehicles already reported answered for by two autopilots
 
     def check(self, now: float) -> None:
         """One look at every vehicle and every pair."""
         for v in self._vehicles:
+            self._watch_identity(v)
             lost = self._watch_link(v, now)
             if self.following_since is None or lost or v.sysid not in self._following():
                 self._off_since.pop(v.sysid, None)
@@ -70,6 +73,12 @@ class Watchdog:
             self.lost.discard(sid)
             self._feed.event("link_back", sysid=sid)
         return lost
+
+    def _watch_identity(self, v: Vehicle) -> None:
+        duplicate = v.state.identity.duplicate
+        if duplicate is not None and v.sysid not in self._duplicates:
+            self._duplicates.add(v.sysid)
+            self._report(FaultEvent(Fault.DUPLICATE_SYSID, v.sysid, duplicate.describe(v.sysid)))
 
     def _watch_track(self, v: Vehicle, now: float) -> None:
         assert self.following_since is not None
