@@ -70,8 +70,8 @@ class Failsafes:
     async def _restore(self, v: Vehicle) -> None:
         old = self._old.pop(v.sysid)
         s = v.state
-        reason = ("still armed" if s.armed else "not known to be on the ground" if not s.on_ground
-                  else "out of reach" if not self._reachable(v) else "")
+        reason = ("out of reach" if not self._reachable(v) else "still armed" if s.armed
+                  else "not known to be on the ground" if not s.on_ground else "")
         if not reason:
             try:
                 for name, value in old.items():
