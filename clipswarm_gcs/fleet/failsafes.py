@@ -68,18 +68,23 @@ class Failsafes:
         await asyncio.gather(*(self._restore(v) for v in vs))
 
     async def _restore(self, v: Vehicle) -> None:
-        old = self._old.pop(v.sysid)
-        s = v.state
+        old, s = self._old.pop(v.sysid), v.state
         reason = ("out of reach" if not self._reachable(v) else "still armed" if s.armed
                   else "not known to be on the ground" if not s.on_ground else "")
-        if not reason:
-            try:
-                for name, value in old.items():
+        restored: dict[str, int] = {}
+        kept: dict[str, int] = {}
+        for name, value in old.items():
+            if not reason:
+                try:
                     await v.set_param_int(name, value)
-                self._feed.event("failsafes_restored", sysid=v.sysid, values=old)
-                return
-            except CommandFailed as err:
-                reason = f"{err.command}: {err.result}"
-        self._feed.event("failsafes_kept", sysid=v.sysid, values={n: SHOW_FAILSAFES[n] for n in old}, reason=reason)
-        self._feed.message(f"{s.name} keeps the show's failsafes {_text({n: SHOW_FAILSAFES[n] for n in old})} "
-                           f"({reason}); its own were {_text(old)}", "yellow")
+                    restored[name] = value
+                    continue
+                except CommandFailed as err:
+                    reason = f"{err.command}: {err.result}"
+            kept[name] = SHOW_FAILSAFES[name]
+        if restored:
+            self._feed.event("failsafes_restored", sysid=v.sysid, values=restored)
+        if kept:
+            self._feed.event("failsafes_kept", sysid=v.sysid, values=kept, reason=reason)
+            self._feed.message(f"{s.name} keeps the show's failsafes {_text(kept)} ({reason}); its own were "
+                               f"{_text({n: old[n] for n in kept})}", "yellow")
