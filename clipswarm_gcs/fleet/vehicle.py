@@ -130,6 +130,7 @@ class Vehicle:
         self.telemetry = TelemetryAsync(system)
         self.offboard = OffboardAsync(system)
         self.param = ParamAsync(system)
+        self.direct = MavlinkDirectAsync(system)  # COMMAND_LONGs MAVSDK's plugins lack, GLOBAL_POSITION_INT as sent
         # The 20 Hz stream is the hot path: the asyncio wrapper hands every call to a
         # thread (about 135 us of CPU each, measured), while the setpoint call itself is
         # a non-blocking store-and-send in the C library (about 10 us). So the streamer
@@ -141,7 +142,6 @@ class Vehicle:
         self._tasks: list[asyncio.Task[None]] = []
         self._health_task: asyncio.Task[None] | None = None
         self._direct: list[tuple[Any, Callable[[Any], None]]] = []
-        self._mavlink: MavlinkDirectAsync | None = None  # made at its first use
 
     # --- telemetry ------------------------------------------------------------------
     def start_telemetry(self) -> None:
@@ -158,7 +158,7 @@ class Vehicle:
                          tel._plugin.unsubscribe_position_velocity_ned),
                         (tel._plugin.subscribe_position(lambda pos, _: self._on_position(pos)),
                          tel._plugin.unsubscribe_position)]
-        direct = self._direct_plugin()
+        direct = self.direct._plugin
         self._direct.append((direct.subscribe_message("GLOBAL_POSITION_INT", lambda m, _: self._on_global_position(m)),
                              direct.unsubscribe_message))
         feeds: list[tuple[Callable[[], AsyncIterator[Any]], Callable[[Any], None]]] = [
@@ -364,25 +364,15 @@ class Vehicle:
     async def return_to_launch(self) -> None:
         await self._command("return", self.action.return_to_launch)
 
-    def _direct_async(self) -> MavlinkDirectAsync:
-        if self._mavlink is None:
-            self._mavlink = MavlinkDirectAsync(self.system)
-        return self._mavlink
-
-    def _direct_plugin(self) -> Any:
-        """The wrapped mavlink_direct plugin, whose callbacks run on MAVSDK's thread (see `start_telemetry`)."""
-        return self._direct_async()._plugin
-
     async def command_long(self, name: str, fields: dict[str, Any]) -> None:
         """Send a COMMAND_LONG that MAVSDK's plugins do not offer (`fields` as MAVLink names them; None is
         NaN), through its mavlink_direct plugin; anything but ACCEPTED fails."""
         message = MavlinkMessage("COMMAND_LONG", 0, 0, self.sysid, AUTOPILOT_COMPONENT_ID,
                                  json.dumps({"target_system": self.sysid, "target_component": AUTOPILOT_COMPONENT_ID,
                                              "confirmation": 0, **fields}))
-        mavlink = self._direct_async()
 
         async def send() -> None:
-            ack = json.loads((await mavlink.send_command(message)).fields_json)
+            ack = json.loads((await self.direct.send_command(message)).fields_json)
             if ack.get("result") != 0:  # MAV_RESULT_ACCEPTED
                 raise CommandFailed(self.sysid, name, f"MAV_RESULT {ack.get('result')}")
 
