@@ -4,8 +4,10 @@ the ground station or its setpoints; after the flight it gets its own settings b
 A vehicle the ground station has lost must leave the show without crossing it. PX4's defaults
 do not see to that: on an offboard loss (COM_OBL_RC_ACT 0) it hovers in position mode until its
 battery fails, on a lost link (NAV_DLL_ACT 0) it does nothing, and a return, which many set,
-climbs and flies straight home through the formation. Landing where it is comes straight down
-through the airspace the vehicle held, which the plan keeps clear of the others' at every moment.
+climbs and flies straight home through the formation. Landing where it is comes straight down,
+after PX4's COM_FAIL_ACT_T in hold (5 s): by then the fleet policy has the others holding and
+begins to land them, lowest first. In a stacked formation its way down still passes where those
+below it were; nothing the ground station sends can steer it any more.
 
 Why the old values are put back: PX4 keeps parameters across reboots, and how a vehicle behaves
 when flown otherwise (by radio, from QGroundControl) is its owner's choice. So once the fleet is
