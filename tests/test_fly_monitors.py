@@ -1,5 +1,5 @@
 """What the watchdog and the landing read from telemetry, without flying: pairs too close, a settled hover, a
-vehicle past the tracking allowance."""
+vehicle past the tracking allowance, a sysid two autopilots answer for."""
 
 from __future__ import annotations
 
@@ -99,6 +99,23 @@ def test_past_the_tracking_allowance_is_said_once_per_vehicle_and_is_no_fault():
     states[3].error_m = 1.2
     dog.check(0.5)
     assert [e[1] for e in heard.events] == [2, 3]
+
+
+def test_a_second_autopilot_with_a_flying_sysid_is_a_fault_once_beside_a_grounded_one_an_event():
+    states = {sid: VehicleState(sysid=sid, name=f"drone-{sid}", landed="IN_AIR", last_heard=0.0,
+                                ned=(0.0, 0.0, -10.0 - 5.0 * sid)) for sid in SYSIDS}
+    vehicles = [SimpleNamespace(sysid=sid, state=st) for sid, st in states.items()]
+    heard, faults = Heard(), []
+    dog = Watchdog(vehicles, vehicles[:2], FlightOptions(), heard, faults.append, SeparationMonitor(ORIGINS, 3.0),
+                   lambda: set(SYSIDS), set())
+    for sid in (2, 3):
+        for k in range(8):  # two autopilots 10 m apart, both booted 20 s ago, taking turns at 5 Hz each
+            states[sid].identity.sample(20_000 + 100 * k, 47.397742, 8.545594 + (k % 2) * 1.3e-4)
+    for now in (0.1, 0.2):
+        dog.check(now)
+    assert [(f.fault.value, f.sysid) for f in faults] == [("duplicate_sysid", 2)]
+    assert faults[0].detail.startswith("two autopilots answer as sysid 2: ")
+    assert [(e[0], e[1]) for e in heard.events] == [("duplicate_sysid", 3)]
 
 
 def test_a_vehicle_that_did_not_do_as_told_says_what_it_was_doing():

@@ -78,7 +78,11 @@ class Watchdog:
         duplicate = v.state.identity.duplicate
         if duplicate is not None and v.sysid not in self._duplicates:
             self._duplicates.add(v.sysid)
-            self._report(FaultEvent(Fault.DUPLICATE_SYSID, v.sysid, duplicate.describe(v.sysid)))
+            text = duplicate.describe(v.sysid)
+            if v.sysid in self._flying:  # nothing is sent to the others
+                self._report(FaultEvent(Fault.DUPLICATE_SYSID, v.sysid, text))
+            else:
+                self._feed.event("duplicate_sysid", sysid=v.sysid, detail=text)
 
     def _watch_track(self, v: Vehicle, now: float) -> None:
         assert self.following_since is not None
