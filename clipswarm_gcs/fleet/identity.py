@@ -50,7 +50,6 @@ class Source:
     boot_ms: int
     lat: float
     lon: float
-    samples: int = 1
 
     def continues(self, boot_ms: int, lat: float, lon: float) -> float | None:
         """How far (m) a sample is from this source's last one, if it can be its next; else None."""
@@ -97,20 +96,18 @@ class Identity:
     def sample(self, boot_ms: int, lat: float, lon: float) -> None:
         """One GLOBAL_POSITION_INT: the sender's time_boot_ms and its position (degrees)."""
         self.samples += 1
-        fits = [(d, -i, s) for i, s in enumerate(reversed(self._sources))
-                if (d := s.continues(boot_ms, lat, lon)) is not None]
         newest = self._sources[-1] if self._sources else None
+        fits = [(d, age, s) for age, s in enumerate(reversed(self._sources))
+                if (d := s.continues(boot_ms, lat, lon)) is not None]
         if fits:
-            _, _, source = min(fits, key=lambda f: f[:2])  # nearest; of equals, the newest
+            source = min(fits, key=lambda f: f[:2])[2]  # the nearest; of equals, the newest
             self._sources.remove(source)
             source.boot_ms, source.lat, source.lon = boot_ms, lat, lon
-            source.samples += 1
         else:
             source = Source(boot_ms, lat, lon)
             del self._sources[:-SOURCES_KEPT + 1]
         self._sources.append(source)
-        turned = bool(fits) and newest is not None and source is not newest
+        turned = bool(fits) and source is not newest  # continues an older source than the newest
         self._turns.append(turned)
-        if turned and self.duplicate is None and sum(self._turns) >= TURNS:
-            assert newest is not None
+        if turned and newest is not None and self.duplicate is None and sum(self._turns) >= TURNS:
             self.duplicate = Duplicate(source, newest)
