@@ -1,5 +1,6 @@
-"""Known failsafes: before anything arms, every vehicle is told to land where it is when it loses
-the ground station or its setpoints; after the flight it gets its own settings back.
+"""Known failsafes: once preflight has passed, before anything arms, every vehicle is told to land
+where it is when it loses the ground station or its setpoints; after the flight it gets its own
+settings back.
 
 A vehicle the ground station has lost must leave the show without crossing it. PX4's defaults
 do not see to that: on an offboard loss (COM_OBL_RC_ACT 0) it hovers in position mode until its

@@ -244,9 +244,10 @@ class FleetManager:
     async def preflight(self) -> list[PreflightCheck]:
         """Wait (up to the preflight timeout) for every vehicle to be ready; report each one."""
         self._set_phase("preflight")
-        refused = await self._failsafes.apply(self._ordered())
         checks = await wait_until_ready([v.state for v in self._ordered()], self.config, self.options, self.clock,
                                         self._interrupted_on_ground)
+        # Only a fleet about to arm gets the show's failsafes (`failsafes.py`); a refusal fails its preflight.
+        refused = await self._failsafes.apply(self._ordered()) if all(c.ok for c in checks) else {}
         for c in checks:
             c.problems.extend(refused.get(c.sysid, []))
             self.feed.event("preflight", sysid=c.sysid, ok=c.ok, problems=c.problems,
