@@ -34,6 +34,7 @@ from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkConnectio
 
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.fleet.events import FlightFeed, FlightSink
+from clipswarm_gcs.fleet.failsafes import Failsafes
 from clipswarm_gcs.fleet.faults import FaultInbox, FaultStop
 from clipswarm_gcs.fleet.flight_state import FlightState
 from clipswarm_gcs.fleet.landing import Touchdowns, disarm_landed, land_when_settled
@@ -115,6 +116,7 @@ class FleetManager:
         self._previous_executor: ThreadPoolExecutor | None = None
         self._faults = FaultInbox(feed)
         feed.on_critical = self._on_critical_sink
+        self._failsafes = Failsafes(feed, lambda v: v.state.link_age(self.clock()) <= self.options.link_timeout_s)
         self._decisions: list[str] = []
         self._flight = FlightState()
         self._ignored: set[int] = set()
@@ -171,6 +173,7 @@ class FleetManager:
             except (NotImplementedError, RuntimeError):
                 pass
         await self._tasks.stop()
+        await self._failsafes.restore(self.vehicles.values())
         for v in self.vehicles.values():
             await v.stop_telemetry()
         if self._mavsdk is not None:
@@ -268,7 +271,13 @@ class FleetManager:
         self._set_phase("preflight")
         checks = await wait_until_ready([v.state for v in self._ordered()], self.config, self.options, self.clock,
                                         self._interrupted_on_ground)
+        # Only vehicles about to arm get the show's failsafes (`failsafes.py`): the ready ones, if all are (or the
+        # show goes on without the others); a refusal fails its preflight.
+        goes_on = all(c.ok for c in checks) or self.options.policy is Policy.REFORM
+        ready = [self.vehicles[c.sysid] for c in checks if c.ok]
+        refused = await self._failsafes.apply(ready) if goes_on else {}
         for c in checks:
+            c.problems.extend(refused.get(c.sysid, []))
             self.feed.event("preflight", sysid=c.sysid, ok=c.ok, problems=c.problems,
                             battery_pct=c.battery_pct, home_offset_m=c.home_offset_m)
             self.vehicles[c.sysid].state.status = Status.READY if c.ok else Status.FAILED
@@ -341,6 +350,7 @@ class FleetManager:
         finally:
             await self._tasks.stop()
             self._touchdowns.update([v.state for v in self._flying])
+            await self._failsafes.restore(self._flying)
         return self._report(outcome)
 
     async def _show(self, path: FlightPath, reformer: Reformer | None) -> None:
