@@ -107,8 +107,8 @@ def test_a_second_autopilot_with_a_flying_sysid_is_a_fault_once_beside_a_grounde
                                 ned=(0.0, 0.0, -10.0 - 5.0 * sid)) for sid in SYSIDS}
     vehicles = [SimpleNamespace(sysid=sid, state=st) for sid, st in states.items()]
     heard, faults = Heard(), []
-    dog = Watchdog(vehicles, vehicles[:2], FlightOptions(), heard, faults.append, SeparationMonitor(ORIGINS, 3.0),
-                   lambda: set(SYSIDS), set())
+    dog = Watchdog(vehicles, FlightState(flying={v.sysid for v in vehicles[:2]}), FlightOptions(), heard,
+                   faults.append, SeparationMonitor(ORIGINS, 3.0), lambda: set(SYSIDS))
     for sid in (2, 3):
         for k in range(8):  # two autopilots 10 m apart, both booted 20 s ago, taking turns at 5 Hz each
             states[sid].identity.sample(20_000 + 100 * k, 47.397742, 8.545594 + (k % 2) * 1.3e-4)

@@ -80,7 +80,7 @@ class Watchdog:
         if duplicate is not None and v.sysid not in self._duplicates:
             self._duplicates.add(v.sysid)
             text = duplicate.describe(v.sysid)
-            if v.sysid in self._flying:  # nothing is sent to the others
+            if v.sysid in self._flight.flying:  # nothing is sent to the others
                 self._report(FaultEvent(Fault.DUPLICATE_SYSID, v.sysid, text))
             else:
                 self._feed.event("duplicate_sysid", sysid=v.sysid, detail=text)
