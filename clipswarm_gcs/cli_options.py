@@ -235,7 +235,8 @@ FLIGHT = OptionGroup(
     flags=(
         Flag("policy", "What the fleet does on Ctrl-C, a lost link, a vehicle off its track or a refused command: "
                        "default (the faulty vehicle lands, the others hold, then land), hold-all, land-all, "
-                       "return-all.", check=_policy),
+                       "return-all, reform (the faulty vehicle lands, the others fly the show re-drawn for them).",
+             check=_policy),
         Flag("rate_hz", "Setpoints per second to every vehicle (PX4 needs more than 2).", word="rate", check=_rate),
         Flag("max_deviation_m", "Metres off its setpoint that make a vehicle faulty.", word="max-deviation",
              check=_above_zero("m")),

@@ -51,6 +51,13 @@ class LiveView(FlightSink):
         self._scene = plan_scene(made, self._scene["title"])
         self._version += 1
 
+    def replan(self, plan: dict[str, Any]) -> None:
+        """The show re-formed: draw its formations for the vehicles left; those that dropped out stay in
+        view (at their own origins) as they come down."""
+        made = self._plan = Plan.from_dict(plan)
+        self._scene = {**self._scene, "formations": plan_scene(made, self._scene["title"])["formations"]}
+        self._version += 1
+
     def scene(self) -> tuple[int, dict[str, Any]]:
         return self._version, self._scene
 
