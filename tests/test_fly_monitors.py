@@ -130,3 +130,21 @@ def test_a_vehicle_that_did_not_do_as_told_says_what_it_was_doing():
     assert '"Armed by external command"' in doing and '"Takeoff detected"' not in doing  # the last three
     assert VehicleState(sysid=1, name="drone-1").doing() == ("mode UNKNOWN, disarmed, no position; "
                                                              "it last said: nothing")
+
+
+def test_a_flying_vehicle_of_the_show_low_on_battery_is_a_fault_once_one_dropped_before_is_not():
+    states = {sid: VehicleState(sysid=sid, name=f"drone-{sid}", landed="IN_AIR", last_heard=0.0, battery_pct=60.0,
+                                ned=(0.0, 0.0, -10.0 - 5.0 * sid)) for sid in SYSIDS}
+    vehicles = [SimpleNamespace(sysid=sid, state=st) for sid, st in states.items()]
+    heard, faults = Heard(), []
+    flight = FlightState(flying=set(SYSIDS), dropped={SYSIDS[1]: "link_lost"})
+    dog = Watchdog(vehicles, flight, FlightOptions(), heard, faults.append, SeparationMonitor(ORIGINS, 3.0),
+                   lambda: set(SYSIDS))
+    dog.check(0.1)
+    assert faults == []
+    for sid in SYSIDS[:2]:
+        states[sid].battery_pct = 14.0
+    for now in (0.2, 0.3):
+        dog.check(now)
+    assert [(f.fault.value, f.sysid) for f in faults] == [("low_battery", SYSIDS[0])]
+    assert "battery 14 %" in faults[0].detail

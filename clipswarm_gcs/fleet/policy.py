@@ -36,13 +36,15 @@ class Fault(str, Enum):
     OFFBOARD_REFUSED = "offboard_refused"
     COMMAND_FAILED = "command_failed"  # any other command a vehicle refused or did not ack
     DUPLICATE_SYSID = "duplicate_sysid"  # two autopilots answer as one sysid (`identity.py`)
+    LOW_BATTERY = "low_battery"  # a flying vehicle's battery below PX4's low threshold (BAT_LOW_THR)
     TASK_FAILED = "task_failed"  # a flight task of the ground station stopped (watchdog, lights, setpoints)
     SINK_FAILED = "sink_failed"  # the mission record could not be written
     REFORM_FAILED = "reform_failed"  # too few vehicles left for the show, or its re-plan failed its check
 
 
 DROP_OUTS = frozenset({Fault.LINK_LOST, Fault.OFF_TRACK, Fault.TOO_CLOSE, Fault.PREFLIGHT, Fault.ARM_REFUSED,
-                       Fault.TAKEOFF_FAILED, Fault.OFFBOARD_REFUSED, Fault.COMMAND_FAILED, Fault.DUPLICATE_SYSID})
+                       Fault.TAKEOFF_FAILED, Fault.OFFBOARD_REFUSED, Fault.COMMAND_FAILED, Fault.DUPLICATE_SYSID,
+                       Fault.LOW_BATTERY})
 """Faults of one vehicle (or a pair) that the show can go on without: under `reform` they drop out.
 Every other fault (Ctrl-C, a failed task or record, a failed re-plan) is the whole fleet's."""
 

@@ -23,7 +23,10 @@ from clipswarm_gcs.fleet.options import FlightOptions
 from clipswarm_gcs.fleet.policy import Fault, FaultEvent
 from clipswarm_gcs.fleet.separation import SeparationMonitor
 from clipswarm_gcs.fleet.vehicle import Status, Vehicle
+from clipswarm_gcs.px4 import PARAMS
 
+LOW_BATTERY_PCT = 100 * PARAMS["BAT_LOW_THR"].default
+"""Charge (%) below which a flying vehicle is brought down: PX4's own low-battery warning level."""
 MODE_GRACE_S = 3.0
 """Modes come with 1 Hz heartbeats: a vehicle is out of offboard only after three agree."""
 OFFBOARD_SETTLE_S = 1.0
@@ -48,12 +51,14 @@ class Watchdog:
         self._off_since: dict[int, float] = {}
         self._allowance = allowance  # m: the tracking allowance the plan kept setpoints apart for
         self._past_allowance: set[int] = set()  # vehicles already reported past it
+        self._low_battery: set[int] = set()  # vehicles already reported low
         self._duplicates: set[int] = set()  # vehicles already reported answered for by two autopilots
 
     def check(self, now: float) -> None:
         """One look at every vehicle and every pair."""
         for v in self._vehicles:
             self._watch_identity(v)
+            self._watch_battery(v)
             lost = self._watch_link(v, now)
             if self._flight.following_since is None or lost or v.sysid not in self._following():
                 self._off_since.pop(v.sysid, None)
@@ -74,6 +79,16 @@ class Watchdog:
             self._flight.lost.discard(sid)
             self._feed.event("link_back", sysid=sid)
         return lost
+
+    def _watch_battery(self, v: Vehicle) -> None:
+        """A vehicle of the show in the air below PX4's low-battery threshold is a fault, once: PX4 only warns
+        there (it acts at BAT_CRIT_THR), and a show would rather bring it down than lose it later."""
+        s = v.state
+        if (s.battery_pct is not None and s.battery_pct < LOW_BATTERY_PCT and s.airborne
+                and v.sysid in self._flight.in_show() and v.sysid not in self._low_battery):
+            self._low_battery.add(v.sysid)
+            self._report(FaultEvent(Fault.LOW_BATTERY, v.sysid, f"battery {s.battery_pct:.0f} %, below "
+                                    f"{LOW_BATTERY_PCT:g} %"))
 
     def _watch_identity(self, v: Vehicle) -> None:
         duplicate = v.state.identity.duplicate
