@@ -245,7 +245,7 @@ def test_fly_starts_the_px4_section_for_the_flight_and_stops_it(build, tmp_path,
                    _fleet_data(2, sitl={"kind": "px4", "build": os.path.relpath(build, tmp_path / "fleets")}))
     seen: dict = {}
 
-    async def fly_fleet(config, feed, options, make_plan, mission_dir, console, live, on_start):
+    async def fly_fleet(config, feed, options, make_plan, mission_dir, console, live, on_start, show):
         seen["records"] = _records(mission_dir / pipeline.PX4_DIR, 2)
         seen["alive"] = [_alive(r["pid"]) for r in seen["records"]]
         raise UserError("the stand-in PX4 speaks no MAVLink")
