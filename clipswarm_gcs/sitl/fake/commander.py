@@ -59,6 +59,14 @@ MAX_STEP_S = 0.02
 MAX_SUBSTEPS = 4  # a stalled caller gets coarser steps, not a pile of work that stalls it more
 AIRBORNE_HEIGHT_M = 0.2
 TAKEOFF_DONE_M = 0.1
+OFFBOARD_LOSS_MODES: dict[int, FlightMode | None] = {
+    OffboardLossAction.TERMINATE: None, OffboardLossAction.DISARM: None, OffboardLossAction.LAND: FlightMode.LAND,
+    OffboardLossAction.RETURN: FlightMode.RETURN, OffboardLossAction.HOLD: FlightMode.HOLD}
+"""COM_OBL_RC_ACT's values as the mode PX4 takes (None: motors off); the others fall back to position mode."""
+DATALINK_LOSS_MODES: dict[int, FlightMode | None] = {
+    DataLinkLossAction.TERMINATE: None, DataLinkLossAction.DISARM: None, DataLinkLossAction.LAND: FlightMode.LAND,
+    DataLinkLossAction.RETURN: FlightMode.RETURN, DataLinkLossAction.HOLD: FlightMode.HOLD}
+"""NAV_DLL_ACT's values as the mode PX4 takes (None: motors off)."""
 BATTERY_WARN_LEVELS = ((mavlink.MAV_BATTERY_CHARGE_STATE_EMERGENCY, "BAT_EMERGEN_THR", "Emergency battery level"),
                        (mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL, "BAT_CRIT_THR", "Critical battery"),
                        (mavlink.MAV_BATTERY_CHARGE_STATE_LOW, "BAT_LOW_THR", "Low battery"))
@@ -313,17 +321,8 @@ class Commander:
         if now - last <= self.params["COM_OF_LOSS_T"]:
             return
         action = self.params.int("COM_OBL_RC_ACT")
-        if action in (OffboardLossAction.TERMINATE, OffboardLossAction.DISARM):
-            self._event(mavlink.MAV_SEVERITY_EMERGENCY, "Failsafe activated: offboard signal lost, motors off")
-            self._disarm("Disarmed by failsafe")
-        elif action == OffboardLossAction.LAND:
-            self._failsafe("offboard signal lost", FlightMode.LAND, now, delay=True)
-        elif action == OffboardLossAction.RETURN:
-            self._failsafe("offboard signal lost", FlightMode.RETURN, now, delay=True)
-        elif action == OffboardLossAction.HOLD:
-            self._failsafe("offboard signal lost", FlightMode.HOLD, now, delay=False)
-        else:  # position (default); altitude and manual fall back to it without RC
-            self._failsafe("offboard signal lost", FlightMode.POSCTL, now, delay=False)
+        # position (the default); altitude and manual fall back to it without RC
+        self._lost_signal("offboard signal lost", OFFBOARD_LOSS_MODES.get(action, FlightMode.POSCTL), now)
 
     def _check_datalink(self, now: float) -> None:
         if self._gcs_lost or self._gcs_heard is None or now - self._gcs_heard <= self.params.int("COM_DL_LOSS_T"):
@@ -334,15 +333,15 @@ class Commander:
         landing = self.mode is FlightMode.LAND or (self._pending is not None and self._pending[1] is FlightMode.LAND)
         if not self.armed or landing or action == DataLinkLossAction.DISABLED:
             return
-        if action in (DataLinkLossAction.TERMINATE, DataLinkLossAction.DISARM):
-            self._event(mavlink.MAV_SEVERITY_EMERGENCY, "Failsafe activated: no connection to ground station, motors off")
+        self._lost_signal("no connection to ground station", DATALINK_LOSS_MODES.get(action, FlightMode.HOLD), now)
+
+    def _lost_signal(self, reason: str, mode: FlightMode | None, now: float) -> None:
+        """PX4's answer to a lost signal: motors off (None), or a mode (Land and Return after COM_FAIL_ACT_T in Hold)."""
+        if mode is None:
+            self._event(mavlink.MAV_SEVERITY_EMERGENCY, f"Failsafe activated: {reason}, motors off")
             self._disarm("Disarmed by failsafe")
-        elif action == DataLinkLossAction.LAND:
-            self._failsafe("no connection to ground station", FlightMode.LAND, now, delay=True)
-        elif action == DataLinkLossAction.RETURN:
-            self._failsafe("no connection to ground station", FlightMode.RETURN, now, delay=True)
-        elif action == DataLinkLossAction.HOLD:
-            self._failsafe("no connection to ground station", FlightMode.HOLD, now, delay=False)
+        else:
+            self._failsafe(reason, mode, now, delay=mode in (FlightMode.LAND, FlightMode.RETURN))
 
     def _check_gps(self, now: float) -> None:
         ok = self.gps_ok(now)
