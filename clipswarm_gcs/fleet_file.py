@@ -46,6 +46,10 @@ TRACKING_ALLOWANCE_M = 1.0
 """Default of `limits.tracking_allowance`: how far (m) a vehicle may be off its setpoint."""
 
 
+LEAD_S = 0.4
+"""Default of `airframe.lead_s` (s), fitted on PX4 SITL's responses (see `Airframe`)."""
+
+
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
@@ -182,9 +186,15 @@ class Airframe(_Model):
     integral carries `drag * v`: metres at show speeds. The stream adds `drag * v` to the
     acceleration it sends. PX4's SIH airframes have SIH_KDV / SIH_MASS = 1.0; 0 sends the plan's
     acceleration alone.
+
+    `lead_s`: how far ahead of the reference (s) the stream takes the setpoint it sends. PX4 follows
+    a setpoint a few tenths of a second late even with that feed-forward; PX4 SITL flew a 15 m move
+    in 5 s 2.7 m off sent on time, 1.3 m off sent 0.3 s ahead and 0.8 m off sent 0.5 s ahead.
+    Tracking is still measured from the reference; 0 sends the plan's state at the plan's time.
     """
 
     drag: NonNegativeFloat = 1.0
+    lead_s: float = Field(default=LEAD_S, ge=0.0, le=1.0)
 
 
 class FleetConfig(_Model):

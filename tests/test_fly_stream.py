@@ -7,7 +7,9 @@ import pytest
 
 from clipswarm_gcs.fleet_file import FleetConfig
 from clipswarm_gcs.fleet.manager import check_flyable
-from clipswarm_gcs.fleet.stream import PlanClock, PlanPath
+from clipswarm_gcs.fleet.events import FlightSink
+from clipswarm_gcs.fleet.stream import PlanClock, PlanPath, SetpointStream
+from clipswarm_gcs.fleet.vehicle import VehicleState
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.frames import enu_to_ned
@@ -39,6 +41,12 @@ def test_plan_clock_runs_freezes_and_runs_back():
     c.run(30.0, 6.0, -1.0, stop_at=4.0)
     assert c(31.0) == (5.0, -1.0)
     assert c(40.0) == (4.0, 0.0)
+    c.run(50.0, 6.0, 1.0, stop_at=9.0)
+    assert c.ahead(50.0, 0.5) == (6.5, 1.0) and c.ahead(58.8, 0.5) == (9.0, 0.0)
+    c.run(60.0, 6.0, -1.0, stop_at=4.0)
+    assert c.ahead(60.0, 0.5) == (5.5, -1.0)
+    c.freeze(61.0)
+    assert c.ahead(70.0, 0.5) == c(70.0) == (5.0, 0.0)
 
 
 def test_path_flies_from_the_first_hover_to_the_last(path):
@@ -75,3 +83,110 @@ def test_check_flyable_allows_one_port_for_many_sysids():
         check_flyable(FleetConfig.from_dict({"vehicles": [
             {"name": "a", "url": "udpin://127.0.0.1:14540", "sysid": 2, "home": {"east": 0, "north": 0}},
             {"name": "b", "url": "udpin://127.0.0.1:14541", "sysid": 2, "home": {"east": 5, "north": 0}}]}))
+
+
+class Sent(FlightSink):
+    """The setpoint rows the stream hands the record."""
+
+    def __init__(self) -> None:
+        self.rows: list[tuple] = []
+
+    def setpoints(self, t, sysids, plan_t, neds, vels, accs) -> None:
+        self.rows.extend(zip(sysids, plan_t, neds, vels, accs))
+
+
+class Radio:
+    """A vehicle as the stream sees it: its state, and the last setpoint it was sent."""
+
+    def __init__(self, sysid: int) -> None:
+        self.sysid = sysid
+        self.state = VehicleState(sysid, f"v{sysid}")
+        self.sent: tuple | None = None
+
+    def send_setpoint(self, ned, vel, acc, yaw_deg) -> None:
+        self.sent = (list(ned), list(vel), list(acc))
+        self.state.setpoint = ned  # as Vehicle.send_setpoint does
+
+
+def streaming(path, lead_s: float):
+    now = [0.0]
+    radios = [Radio(s) for s in path.sysids]
+    feed = Sent()
+    stream = SetpointStream(radios, path, feed, lambda: now[0], 20.0, drag=1.0, lead_s=lead_s)
+    stream.follow(path.sysids)
+    return stream, radios, feed, now
+
+
+def mid_transit(path) -> float:
+    phases = {p.name: p for p in path.plan.phases}
+    return (phases["transit"].t_start + phases["transit"].t_end) / 2
+
+
+def test_without_lead_the_plan_itself_is_sent(path):
+    stream, radios, feed, now = streaming(path, 0.0)
+    t = mid_transit(path)
+    stream.plan_clock.run(0.0, t, 1.0, stop_at=path.end)
+    stream.tick()
+    pos, vel, acc = path.ned_state(t)
+    for i, r in enumerate(radios):
+        np.testing.assert_allclose(r.sent[0], pos[i])
+        np.testing.assert_allclose(r.sent[1], vel[i])
+        np.testing.assert_allclose(r.sent[2], acc[i] + 1.0 * vel[i])
+        assert r.state.setpoint == r.sent[0]
+    assert all(row[1] == t for row in feed.rows)
+
+
+def test_with_lead_the_plan_ahead_is_sent_and_tracking_is_from_the_reference(path):
+    stream, radios, feed, now = streaming(path, 0.4)
+    t = mid_transit(path)
+    stream.plan_clock.run(0.0, t, 1.0, stop_at=path.end)
+    stream.tick()
+    ahead, vel, _ = path.ned_state(t + 0.4)
+    reference = path.ned_state(t)[0]
+    assert np.linalg.norm(ahead - reference, axis=1).max() > 0.1  # the lead is not lost in rounding
+    for i, r in enumerate(radios):
+        np.testing.assert_allclose(r.sent[0], ahead[i])
+        np.testing.assert_allclose(r.sent[1], vel[i])
+        np.testing.assert_allclose(r.state.setpoint, reference[i])  # what the error is measured from
+    assert all(row[1] == t for row in feed.rows)  # the record: what was sent, at the reference's plan time
+    # running back, the lead points back along the plan, with the velocities reversed
+    stream.plan_clock.run(0.0, t, -1.0, stop_at=path.start)
+    stream.tick()
+    behind, vel, _ = path.ned_state(t - 0.4)
+    np.testing.assert_allclose(radios[0].sent[0], behind[0])
+    np.testing.assert_allclose(radios[0].sent[1], -vel[0])
+    # frozen, and at the end of the plan, the point itself
+    stream.plan_clock.run(0.0, t, 0.0)
+    stream.tick()
+    np.testing.assert_allclose(radios[0].sent[0], reference[0])
+    stream.plan_clock.run(0.0, path.end - 0.1, 1.0, stop_at=path.end)
+    stream.tick()
+    np.testing.assert_allclose(radios[0].sent[0], path.ned_state(path.end)[0][0])
+    assert radios[0].sent[1] == [0.0, 0.0, 0.0]
+
+
+def test_a_hold_is_sent_as_it_is_with_lead(path):
+    stream, radios, feed, now = streaming(path, 0.4)
+    stream.plan_clock.run(0.0, mid_transit(path), 1.0, stop_at=path.end)
+    stream.hold(radios[1].sysid, [1.0, 2.0, -3.0])
+    stream.tick()
+    assert radios[1].sent == ([1.0, 2.0, -3.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    assert radios[1].state.setpoint == [1.0, 2.0, -3.0]
+
+
+def test_a_descent_sinks_over_its_point_to_below_the_ground(path):
+    stream, radios, feed, now = streaming(path, 0.0)
+    stream.plan_clock.run(0.0, path.end, 0.0)
+    stream.tick()
+    over = list(radios[0].sent[0])
+    stream.descend(radios[0].sysid, 0.7, 0.5)
+    assert stream.streamed(radios[0].sysid) and radios[0].sysid not in stream.following()
+    now[0] = 1.0
+    stream.tick()
+    ned, vel, _ = radios[0].sent
+    assert ned[:2] == over[:2] and ned[2] == pytest.approx(over[2] + 0.7) and vel == [0.0, 0.0, 0.7]
+    now[0] = 60.0
+    stream.tick()
+    assert radios[0].sent[0][2] == 0.5 and radios[0].sent[1] == [0.0, 0.0, 0.7]
+    stream.release(radios[0].sysid)
+    assert not stream.streamed(radios[0].sysid)

@@ -1,13 +1,22 @@
-"""Landing over home: waiting for each vehicle to settle on its low hover, and where it touched down.
+"""Landing over home: waiting for each vehicle to settle on its low hover, then down to the ground.
 
-PX4's land mode comes straight down from wherever it is switched on and does not steer back
-over home. Commanded as soon as the plan's clock reached the landing point, while vehicles were
-still catching up with their setpoints ~1 m away, PX4 SITL touched down 1.3-2.6 m from home.
-So the plan descends under offboard to a low hover over each home, and PX4 lands each vehicle
-as soon as it has been near that hover point and nearly still for a moment (or after a timeout,
-since a vehicle that cannot settle must still come down). Each one goes on its own: a hover
-wanders (PX4 SITL: 0.2-1 m off a still setpoint), so a settled vehicle kept waiting for the
-others would have drifted off again by the time it lands.
+PX4's land mode comes straight down from wherever it is switched on, but holds the point loosely.
+Commanded as soon as the plan's clock reached the landing point, while vehicles were still
+catching up with their setpoints ~1 m away, PX4 SITL touched down 1.3-2.6 m from home. Switched
+on over a settled 1.2 m hover it still drifted 0.1-0.8 m (true; 0.05-0.5 m by its own estimate)
+in the 3-6 s it took to reach the ground, while nothing moved once down: touchdowns 0.2-0.95 m from
+home (true). So the plan descends under offboard to a low hover over each home; each vehicle,
+once near that point and nearly still for a moment (or after a timeout, since a vehicle that
+cannot settle must still come down), is flown on down under offboard, at PX4's own landing speed
+(MPC_LAND_SPEED), by a setpoint that keeps sinking below the ground: its position loop holds it
+over home to the ground, and PX4's land detector (a descent asked for, none made, low thrust)
+then reports it landed. Then it is handed to PX4's Land, which on the ground disarms (and which
+lands it from wherever it is should the land detector not have fired in time). Each one goes on
+its own: a hover wanders (PX4 SITL: 0.2-1 m off a still setpoint), so a settled vehicle kept
+waiting for the others would have drifted off again by the time it lands.
+
+What remains is PX4's own estimate: in SIH it was 0.1-0.55 m off the truth on the ground (GPS
+without RTK), and no ground station can steer out an error it cannot see.
 """
 
 from __future__ import annotations
@@ -29,6 +38,15 @@ SETTLE_HOLD_S = 0.5
 0.3 m / 0.2 m/s / 1 s (0.35 m: more of them time out) or landing at once (0.44 m)."""
 SETTLE_TIMEOUT_S = 15.0
 """Longest wait for the slowest vehicle; then they land anyway."""
+TOUCHDOWN_SPEED_M_S = 0.7
+"""Speed of the offboard descent from the hover to the ground: PX4's MPC_LAND_SPEED, and above
+the 0.3 m/s (1.1 x LNDMC_Z_VEL_MAX) PX4's land detector needs to see a descent asked for. On the
+fake with wander, 0.7 m/s touched down 0.30 m from home (mean, 40 seeded hovers; 0.50 m at most),
+0.5 m/s 0.32 m (0.58 m)."""
+TOUCHDOWN_BELOW_M = 0.5
+"""How far under the ground the descending setpoint goes on to, so that the thrust winds down."""
+TOUCHDOWN_GRACE_S = 3.0
+"""How long after the descent should have reached the ground PX4's Land takes over anyway."""
 
 
 def hover_offset(state: VehicleState) -> tuple[float, float] | None:
@@ -57,28 +75,38 @@ class Settling:
 
 async def land_when_settled(vehicles: Sequence[Vehicle], clock: Callable[[], float], feed: FlightSink,
                             land: Callable[[list[int]], Awaitable[None]], check: Callable[[], None] = lambda: None,
-                            timeout_s: float = SETTLE_TIMEOUT_S) -> None:
-    """Hand each vehicle to `land` (sysids) as soon as it has settled on its setpoint, the rest at
-    the timeout; tell the feed of each one. `land` is awaited on every step, with the vehicles that settled
-    since the last (often none), so that it can look after others meanwhile; `check` runs on every
-    step too (the flight's fault check: it may raise to stop the wait)."""
+                            timeout_s: float = SETTLE_TIMEOUT_S,
+                            descend: Callable[[int, float, float], None] | None = None) -> None:
+    """Fly each vehicle down to the ground (`descend(sysid, speed, below)`) as soon as it has settled
+    on its setpoint, the rest at the timeout, and hand it to `land` (sysids) once on the ground (or
+    once its descent is overdue); without `descend`, hand it to `land` at once. Tell the feed of each one. `land` is awaited on every step, with
+    the vehicles that got down since the last (often none), so that it can look after others
+    meanwhile; `check` runs on every step too (the flight's fault check: it may raise to stop the wait)."""
     rule = Settling()
     start = clock()
     waiting = {v.sysid: v for v in vehicles}
+    descending: dict[int, tuple[Vehicle, float]] = {}  # sysid -> (vehicle, when it is due on the ground)
     while True:
         check()
         now = clock()
         timed_out = now - start > timeout_s
-        ready = []
         for sid, v in list(waiting.items()):
             offset = hover_offset(v.state)
             if rule.update(sid, offset, now) or timed_out:
                 del waiting[sid]
-                ready.append(sid)
                 feed.event("settled", sysid=sid, settled=not timed_out, waited_s=round(now - start, 2),
                            offset_m=None if offset is None else round(offset[0], 3))
-        await land(ready)
-        if not waiting:
+                if descend is None:
+                    descending[sid] = (v, now)
+                    continue
+                height = -v.state.ned[2] if v.state.ned is not None else 0.0
+                descend(sid, TOUCHDOWN_SPEED_M_S, TOUCHDOWN_BELOW_M)
+                descending[sid] = (v, now + max(height, 0.0) / TOUCHDOWN_SPEED_M_S + TOUCHDOWN_GRACE_S)
+        down = [sid for sid, (v, due) in descending.items() if v.state.on_ground or now >= due]
+        for sid in down:
+            del descending[sid]
+        await land(down)
+        if not waiting and not descending:
             return
         await asyncio.sleep(0.05)
 

@@ -279,7 +279,8 @@ class FleetManager:
         self._flying = [self.vehicles[s] for s in path.sysids]  # the others stay on the ground, unarmed
         lights = Lights(self._flying, self.feed)
         self._stream = SetpointStream(self._flying, path, self.feed, self.clock, self.options.rate_hz,
-                                      drag=self.config.airframe.drag, lights=lights)
+                                      drag=self.config.airframe.drag, lead_s=self.config.airframe.lead_s,
+                                      lights=lights)
         self._path = path
         self._watchdog = Watchdog(self._ordered(), self._flying, self.options, self.feed, self._faults.report,
                                   SeparationMonitor(path.origins, self.config.limits.min_separation),
@@ -426,8 +427,8 @@ class FleetManager:
         self._set_phase("settling", 1.0)
 
     async def _land(self, sysids: list[int]) -> None:
-        """Land each of these vehicles once it has settled on the plan's last hover, low over its
-        home; then disarm them."""
+        """Fly each of these vehicles down to the ground over its home once it has settled on the plan's
+        last hover, hand it to PX4's Land there; then disarm them."""
 
         assert self._stream is not None
         stream, vs = self._stream, [self.vehicles[s] for s in sysids]
@@ -439,7 +440,11 @@ class FleetManager:
             for sid in ready:
                 self.vehicles[sid].state.status = "landing"
 
-        await land_when_settled(vs, self.clock, self.feed, land, self._faults.raise_pending)
+        def descend(sid: int, speed_m_s: float, below_m: float) -> None:
+            stream.descend(sid, speed_m_s, below_m)
+            self.vehicles[sid].state.status = "landing"
+
+        await land_when_settled(vs, self.clock, self.feed, land, self._faults.raise_pending, descend=descend)
         self._set_phase("landing")
         await self._wait(lambda: all(v.state.on_ground for v in vs), self.options.land_timeout_s,
                          lambda: FaultEvent(Fault.COMMAND_FAILED, next(v.sysid for v in vs if not v.state.on_ground),

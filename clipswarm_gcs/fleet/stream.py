@@ -5,6 +5,14 @@ frames, between the first and the last hover); `PlanClock` maps mission time to 
 time (running, frozen, or running back when the fleet goes home along the plan);
 `SetpointStream` is the single asyncio task that sends them all on absolute deadlines
 and measures its own jitter, and tells `Lights` the plan's light at the time it flies.
+
+PX4 follows a moving setpoint a few tenths of a second late even with full feed-forward
+(PX4 SITL: 15 m in 5 s, 2.7 m worst error sent on time, 1.3 m sent 0.3 s ahead, 0.8 m sent
+0.5 s ahead). So the stream sends the plan's state `lead_s` of mission time ahead of the
+reference, along the plan clock: running, the plan at t + lead; running back, at t - lead;
+frozen or holding, the point itself. The vehicle is meant to be at the reference, so that is
+the setpoint its tracking error (and the watchdog) is measured from; the record keeps what was
+sent, with the reference's plan time beside it.
 """
 
 from __future__ import annotations
@@ -125,6 +133,11 @@ class PlanClock:
     def reached(self, now: float) -> bool:
         return self(now)[1] == 0.0
 
+    def ahead(self, now: float, lead_s: float) -> tuple[float, float]:
+        """(plan time, rate) `lead_s` of mission time from now on the present course: where the clock
+        will be by then (running: ahead, clamped at its stop; running back: behind; frozen: here)."""
+        return self(now + lead_s)
+
 
 _STILL = [0.0, 0.0, 0.0]
 
@@ -133,13 +146,15 @@ class SetpointStream:
     """Sends every streamed vehicle its setpoint once per tick, on absolute deadlines.
 
     A vehicle is either following the plan (at the shared `PlanClock`), holding a
-    fixed point, or not streamed (handed to a PX4 mode such as Land). A late tick
+    fixed point, descending to the ground, or not streamed (handed to a PX4 mode such as Land). A late tick
     is not made up: the next deadline is the next one in the future. The vehicles
-    that follow the plan are given its light at the plan time sent (`lights`).
+    that follow the plan are sent its state `lead_s` ahead (see above) and are given
+    its light at the reference's plan time (`lights`).
     """
 
     def __init__(self, vehicles: Sequence[Vehicle], path: FlightPath, feed: FlightSink,
-                 clock: Callable[[], float], rate_hz: float, drag: float = 0.0, lights: Lights | None = None) -> None:
+                 clock: Callable[[], float], rate_hz: float, drag: float = 0.0, lead_s: float = 0.0,
+                 lights: Lights | None = None) -> None:
         self._vehicles = list(vehicles)
         self._by_sysid = {v.sysid: v for v in self._vehicles}
         self._index = {sid: i for i, sid in enumerate(path.sysids)}
@@ -148,9 +163,11 @@ class SetpointStream:
         self._clock = clock
         self.period = 1.0 / rate_hz
         self._drag = drag  # acceleration sent = the plan's + drag * velocity (see fleet_file.Airframe)
+        self._lead_s = lead_s  # s of mission time the setpoint sent runs ahead of the reference
         self._lights = lights
         self.plan_clock = PlanClock(path.start)
         self._holds: dict[int, Sequence[float]] = {}
+        self._descents: dict[int, tuple[float, float, float, float, float, float]] = {}  # n, e, d, since, speed, below
         self._following: set[int] = set()
         self.ticks = 0
         self.late_ticks = 0
@@ -160,32 +177,49 @@ class SetpointStream:
     def follow(self, sysids: Sequence[int]) -> None:
         for sid in sysids:
             self._holds.pop(sid, None)
+            self._descents.pop(sid, None)
             self._following.add(sid)
 
     def hold(self, sysid: int, ned: Sequence[float]) -> None:
         self._following.discard(sysid)
+        self._descents.pop(sysid, None)
         self._holds[sysid] = ned
+
+    def descend(self, sysid: int, speed_m_s: float, below_m: float) -> None:
+        """Fly a vehicle straight down from its setpoint at `speed_m_s`, on to `below_m` under the
+        ground: the position loop keeps it over the point all the way, and a setpoint that goes on
+        sinking with a downward velocity is what PX4's land detector takes for a landing."""
+        state = self._by_sysid[sysid].state
+        if state.setpoint is None:
+            return
+        n, e, d = state.setpoint
+        self._following.discard(sysid)
+        self._holds.pop(sysid, None)
+        self._descents[sysid] = (n, e, d, self._clock(), speed_m_s, below_m)
 
     def release(self, sysid: int) -> None:
         """Stop streaming to a vehicle (a PX4 mode flies it now): it has no setpoint to be off from."""
         self._following.discard(sysid)
         self._holds.pop(sysid, None)
+        self._descents.pop(sysid, None)
         state = self._by_sysid[sysid].state
         state.setpoint = state.error_m = None
 
     def streamed(self, sysid: int) -> bool:
-        return sysid in self._following or sysid in self._holds
+        return sysid in self._following or sysid in self._holds or sysid in self._descents
 
     def following(self) -> set[int]:
         return set(self._following)
 
     def tick(self) -> None:
         now = self._clock()
-        t_plan, rate = self.plan_clock(now)
+        t_plan, _ = self.plan_clock(now)
         if self._following:  # a plan flown at `rate` has velocities times rate, accelerations times rate^2
-            pos, vel, acc = self._path.ned_state(t_plan)
+            t_sent, rate = self.plan_clock.ahead(now, self._lead_s)
+            pos, vel, acc = self._path.ned_state(t_sent)
             vel = vel * rate
             pos_rows, vel_rows, acc_rows = pos.tolist(), vel.tolist(), (acc * rate * rate + self._drag * vel).tolist()
+            ref_rows = self._path.ned_state(t_plan)[0].tolist() if t_sent != t_plan else pos_rows
             if self._lights is not None:
                 self._lights.want(self._following, self._path.light_at(t_plan))
         times: list[float] = []
@@ -198,12 +232,18 @@ class SetpointStream:
             sid = v.sysid
             if sid in self._following:
                 i = self._index[sid]
-                ned, vv, aa, tp = pos_rows[i], vel_rows[i], acc_rows[i], t_plan
+                ned, vv, aa, tp, meant = pos_rows[i], vel_rows[i], acc_rows[i], t_plan, ref_rows[i]
             elif sid in self._holds:
                 ned, vv, aa, tp = self._holds[sid], _STILL, _STILL, math.nan
+                meant = ned
+            elif sid in self._descents:
+                n, e, d, since, speed, below = self._descents[sid]
+                ned, vv, aa, tp = [n, e, min(d + speed * (now - since), below)], [0.0, 0.0, speed], _STILL, math.nan
+                meant = ned
             else:
                 continue
             v.send_setpoint(ned, vv, aa, 0.0)
+            v.state.setpoint = meant  # the tracking error is measured from where it is meant to be
             times.append(self._clock())
             sids.append(sid)
             plan_ts.append(tp)

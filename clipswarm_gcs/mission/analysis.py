@@ -26,7 +26,7 @@ import numpy as np
 
 from clipswarm_gcs.colour import NEUTRAL, Colour
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.frames import ned_to_enu
+from clipswarm_gcs.frames import enu_to_ned, ned_to_enu
 from clipswarm_gcs.mission.record import MissionRecord
 from clipswarm_gcs.planning.types import Plan
 
@@ -72,13 +72,35 @@ def errors_along(setpoints: np.ndarray, track: np.ndarray) -> tuple[np.ndarray, 
     return np.linalg.norm(track[:, 1:4] - ned, axis=1), inside
 
 
+def lead_s(rec: MissionRecord) -> float:
+    """How far (s) the record's setpoints were sent ahead of the reference (`airframe.lead_s`; 0 before it existed)."""
+    return float((rec.fleet or {}).get("config", {}).get("airframe", {}).get("lead_s", 0.0))
+
+
+def references(rec: MissionRecord, sysid: int, sp: np.ndarray) -> np.ndarray:
+    """(k, 4) t, n, e, d: where the vehicle was meant to be at each of its setpoint rows.
+
+    The record's rows are what was sent; sent ahead of the reference (`lead_s`), those that followed
+    the plan are not where the vehicle should have been: that is the plan at the row's plan time."""
+    out = sp[:, [0, 2, 3, 4]]
+    plan = _plan_of(rec) if lead_s(rec) > 0 else None
+    followed = np.isfinite(sp[:, 1])
+    if plan is None or sysid not in plan.sysids or not followed.any():
+        return out
+    i = plan.sysids.index(sysid)
+    pos, _ = plan.sample(sp[followed, 1])
+    out = out.copy()
+    out[followed, 1:] = enu_to_ned(pos[:, i], plan.homes[i])
+    return out
+
+
 def vehicle_errors(rec: MissionRecord, sysid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(times, errors, plan times) of one vehicle while it followed the plan."""
+    """(times, errors, plan times) of one vehicle while it followed the plan, from where it was meant to be."""
     sp = following(rec.setpoints.get(sysid, np.zeros((0, 11))))
     track = rec.track(sysid)
     if len(sp) < 2 or len(track) == 0:
         return np.zeros(0), np.zeros(0), np.zeros(0)
-    err, inside = errors_along(sp[:, [0, 2, 3, 4]], track)
+    err, inside = errors_along(references(rec, sysid, sp), track)
     plan_t, _ = _interpolate(sp[:, 0], sp[:, 1], track[:, 0])
     return track[inside, 0], err[inside], plan_t[inside]
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from clipswarm_gcs.fleet.stream import PlanPath
 from clipswarm_gcs.mission.record import MissionRecord, read_maybe_gzipped
-from clipswarm_gcs.mission.analysis import errors_along
+from clipswarm_gcs.mission.analysis import errors_along, references
 from clipswarm_gcs.planning.types import Plan
 from clipswarm_gcs.sitl.fake.dynamics import GRAVITY, NAN, Airframe, ControlParams, DelayLine, Multicopter, Target
 
@@ -151,7 +151,7 @@ def record_streams(path: Path) -> Iterator[Stream]:
             continue
         setpoints = np.column_stack([sp[:, 0], sp[:, 2:11]])  # older records sent no acceleration: NaN
         end = np.searchsorted(tm[:, 0], sp[-1, 0], side="right")
-        yield Stream(f"{path.name} {names.get(sid, sid)}", setpoints, sp[:, 2:5], tm[:end, :7])
+        yield Stream(f"{path.name} {names.get(sid, sid)}", setpoints, references(rec, sid, sp)[:, 1:], tm[:end, :7])
 
 
 def shared_streams(data: Path) -> list[Stream]:
