@@ -46,8 +46,8 @@ TRACKING_ALLOWANCE_M = 1.0
 """Default of `limits.tracking_allowance`: how far (m) a vehicle may be off its setpoint."""
 
 
-LEAD_S = 0.4
-"""Default of `airframe.lead_s` (s), fitted on PX4 SITL's responses (see `Airframe`)."""
+LEAD_S = 0.1
+"""Default of `airframe.lead_s` (s): how late PX4 SITL followed the reference with drag feed-forward (see `Airframe`)."""
 
 
 class _Model(BaseModel):
@@ -187,10 +187,13 @@ class Airframe(_Model):
     acceleration it sends. PX4's SIH airframes have SIH_KDV / SIH_MASS = 1.0; 0 sends the plan's
     acceleration alone.
 
-    `lead_s`: how far ahead of the reference (s) the stream takes the setpoint it sends. PX4 follows
-    a setpoint a few tenths of a second late even with that feed-forward; PX4 SITL flew a 15 m move
-    in 5 s 2.7 m off sent on time, 1.3 m off sent 0.3 s ahead and 0.8 m off sent 0.5 s ahead.
-    Tracking is still measured from the reference; 0 sends the plan's state at the plan's time.
+    `lead_s`: how far ahead of the reference (s) the stream takes the setpoint it sends, since PX4
+    follows its setpoint late. With the acceleration feed-forward alone the lag is a few tenths of a
+    second (PX4 SITL flew a 15 m move in 5 s 2.7 m off sent on time, 1.3 m off sent 0.3 s ahead,
+    0.8 m off sent 0.5 s ahead); the drag term takes most of it away, and PX4 SITL's whole shows
+    flown with it followed the reference best 0.1 s late (the default). More than that overshoots:
+    on the calibrated fake, 0.3 s is as far off as none (scripts/tune_tracking.py). Tracking is
+    still measured from the reference; 0 sends the plan's state at the plan's time.
     """
 
     drag: NonNegativeFloat = 1.0

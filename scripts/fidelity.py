@@ -5,7 +5,8 @@
 Prints, per vehicle of each mission record and per run of response.jsonl, PX4's worst tracking
 error and, for the fake's mean model and for the fake wandering as PX4 SITL does (expected error
 over `--seeds` seeded runs), the fake's worst, the ratio and the RMS difference of the two error
-curves (Markdown, as in the README). The airframe options override `sitl.fake.dynamics.Airframe`.
+curves (Markdown, as in docs/px4.md); then the same per record, over its whole fleet. The airframe
+options override `sitl.fake.dynamics.Airframe`.
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ from dataclasses import fields
 from pathlib import Path
 
 from clipswarm_gcs.sitl.fake.dynamics import Airframe
-from clipswarm_gcs.sitl.fidelity import RMS_TOLERANCE_M, WORST_TOLERANCE, Comparison, compare, fidelity_table, shared_streams
+from clipswarm_gcs.sitl.fidelity import (RMS_TOLERANCE_M, WORST_TOLERANCE, Comparison, compare, fidelity_table,
+                                         record_comparison, shared_records, shared_streams)
 
 DATA = Path(__file__).resolve().parent.parent / "tests" / "data" / "px4-sitl"
 
@@ -40,6 +42,10 @@ def main() -> None:
     mean = [compare(s, airframe) for s in streams]
     wander = [compare(s, airframe, wander_seeds=args.seeds) for s in streams]
     print(fidelity_table(mean, wander))
+    records = shared_records(args.data)
+    print("\nWhole records (worst vehicle):\n")
+    print(fidelity_table([record_comparison(r, airframe) for r in records],
+                         [record_comparison(r, airframe, wander_seeds=args.seeds) for r in records]))
     print(f"\n{airframe}\n{summary('mean model', mean)}\n{summary(f'wandering ({args.seeds} seeds)', wander)}")
 
 

@@ -22,9 +22,9 @@ one_flight = pytest.mark.xdist_group("fly_e2e")
 
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
-    """One flight of five fake vehicles, shared by the tests below."""
+    """One flight of five fake vehicles that wander as PX4 SITL does, shared by the tests below."""
     tmp = tmp_path_factory.mktemp("e2e")
-    fleet = write_fleet(tmp / "fleet.yaml", 5, size=SHOW_SIZE)
+    fleet = write_fleet(tmp / "fleet.yaml", 5, size=SHOW_SIZE, faults={"all": {"wander": True}})
     missions = tmp / "missions"
     result = run_cli("fly", "a diamond", "--fleet", str(fleet), *SEARCH, "--seed", "0", "--missions",
                      str(missions), "--no-live")
@@ -180,4 +180,4 @@ def test_vehicles_that_wander_as_px4_sitl_does_still_fly_the_show_apart_and_land
     assert max(e.max_m for e in errors) < 2.0
     assert min_separation_flown(rec) > 2.0  # MIN_SEPARATION: the planned 4 m leave room for the wander
     landed_at = touchdowns(rec)
-    assert sorted(landed_at) == [1, 2, 3, 4, 5] and max(landed_at.values()) < 1.0, landed_at
+    assert sorted(landed_at) == [1, 2, 3, 4, 5] and max(landed_at.values()) < 0.5, landed_at  # flown down over home

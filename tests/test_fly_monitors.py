@@ -1,14 +1,17 @@
-"""What the watchdog and the landing read from telemetry, without flying: pairs too close, a settled hover, a
-vehicle past the tracking allowance."""
+"""What the watchdog and the landing read from telemetry, without flying: pairs too close, a settled hover, the
+way down from it, a vehicle past the tracking allowance."""
 
 from __future__ import annotations
 
+import asyncio
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 from clipswarm_gcs.fleet.events import FlightSink
-from clipswarm_gcs.fleet.landing import Settling, hover_offset
+from clipswarm_gcs.fleet.landing import (SETTLE_HOLD_S, TOUCHDOWN_GRACE_S, TOUCHDOWN_SPEED_M_S, Settling,
+                                         hover_offset, land_when_settled)
 from clipswarm_gcs.fleet.options import FlightOptions
 from clipswarm_gcs.fleet.separation import SeparationMonitor
 from clipswarm_gcs.fleet.vehicle import VehicleState
@@ -112,3 +115,34 @@ def test_a_vehicle_that_did_not_do_as_told_says_what_it_was_doing():
     assert '"Armed by external command"' in doing and '"Takeoff detected"' not in doing  # the last three
     assert VehicleState(sysid=1, name="drone-1").doing() == ("mode UNKNOWN, disarmed, no position; "
                                                              "it last said: nothing")
+
+
+def test_each_settled_vehicle_is_flown_down_and_handed_to_land_once_on_the_ground():
+    now = [0.0]
+    hover = (0.0, 0.0, -1.2)
+    a, b = (SimpleNamespace(sysid=s, state=state((0.05, 0.0, -1.2), (0.0, 0.0, 0.0), hover)) for s in (1, 2))
+    b.state.ned = (0.8, 0.0, -1.2)  # far off its hover point: waits for the timeout
+    for v in (a, b):
+        v.state.landed = "IN_AIR"
+    descended: list[tuple[int, float, float, float]] = []
+    landed: list[tuple[int, float]] = []
+
+    def descend(sid: int, speed: float, below: float) -> None:
+        descended.append((sid, speed, below, now[0]))
+
+    async def land(ready: list[int]) -> None:
+        landed.extend((sid, now[0]) for sid in ready)
+        now[0] += 0.25  # each step of the wait: a quarter of a second of flight
+        if now[0] >= 3.0:
+            a.state.landed = "ON_GROUND"  # it got down at 3 s; b never reports it
+
+    heard = Heard()
+    asyncio.run(land_when_settled([a, b], lambda: now[0], heard, land, timeout_s=5.0, descend=descend))
+    (sid_a, speed, below, at_a), (sid_b, _, _, at_b) = descended
+    assert (sid_a, sid_b) == (1, 2) and speed == TOUCHDOWN_SPEED_M_S and below > 0
+    assert at_a == pytest.approx(SETTLE_HOLD_S, abs=0.3) and at_b > 5.0
+    # a lands once on the ground; b, which never says so, once its descent from 1.2 m is overdue
+    assert landed[0] == (1, 3.0)
+    assert landed[1][0] == 2 and landed[1][1] >= at_b + 1.2 / TOUCHDOWN_SPEED_M_S + TOUCHDOWN_GRACE_S
+    settled = {sid: d["settled"] for what, sid, d in heard.events if what == "settled"}
+    assert settled == {1: True, 2: False}

@@ -171,7 +171,8 @@ class Responses:
         among them; stretches where nobody moves are skipped. Of the two ways, the one that
         keeps farther from the vehicles that stay behind (held, faulty, lost) is taken, or the
         shorter one if both keep the checked separation from them (on to the end comes down to
-        the low hover over home, from which PX4 lands close to it).
+        the low hover over home, and from there to the ground under offboard as a show ends;
+        back to the first hover, PX4's Land comes down from it, straight over home too).
         """
         assert self._stream is not None and self._path is not None
         path, stream, clock = self._path, self._stream, self._clock
@@ -200,7 +201,9 @@ class Responses:
                 self._waiting_to_land.add(sid)
             await self._land_when_clear()
 
-        await land_when_settled([self._vehicles[s] for s in sysids if s not in self._lost], clock, self._feed, land)
+        down_to_ground = stream.descend if target == path.end else None  # from the low hover, as a show ends
+        await land_when_settled([self._vehicles[s] for s in sysids if s not in self._lost], clock, self._feed, land,
+                                descend=down_to_ground)
 
     def _clearance(self, moving: list[int], staying: list[int], t_from: float, t_to: float) -> float:
         """Closest approach of `moving` (flying the plan from t_from to t_to) to where `staying` are now."""

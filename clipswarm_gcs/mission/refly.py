@@ -14,7 +14,7 @@ import numpy as np
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.fleet_file import Limits
 from clipswarm_gcs.frames import enu_to_ned_vector, ned_to_enu
-from clipswarm_gcs.mission.analysis import following, require_plan
+from clipswarm_gcs.mission.analysis import following, lead_s, require_plan
 from clipswarm_gcs.mission.record import MissionRecord
 from clipswarm_gcs.planning.safety import check
 from clipswarm_gcs.planning.types import Phase, Plan
@@ -27,7 +27,8 @@ def recorded_plan(rec: MissionRecord) -> Plan:
     """The plan-following setpoints of a completed mission as a `Plan` (show frame, uniform samples).
 
     The plan covers what the ground station streamed in offboard: from the first hover after
-    take-off to the last hover before landing; PX4 flies the take-off and landing again.
+    take-off to the last hover before landing; PX4 flies the take-off and landing again. Setpoints
+    sent ahead of the reference (`airframe.lead_s`) are read as the reference they were sent for.
     """
     if not rec.complete or rec.end.get("outcome") != "completed":
         outcome = rec.end.get("outcome") if rec.end else "cut off"
@@ -43,20 +44,30 @@ def recorded_plan(rec: MissionRecord) -> Plan:
     hz = plan.sample_hz
     times = start + np.arange(int(math.floor((end - start) * hz + 1e-9)) + 1) / hz
     idx = [plan.sysids.index(sid) for sid in sorted(rows)]
-    pos = np.zeros((len(times), len(idx), 3))
-    vel = np.zeros_like(pos)
-    for j, sid in enumerate(sorted(rows)):
-        sp, home = rows[sid], plan.homes[idx[j]]
-        for k in range(3):
-            pos[:, j, k] = np.interp(times, sp[:, 1], ned_to_enu(sp[:, 2:5], home)[:, k])
-            # the NED <-> ENU swap is its own inverse
-            vel[:, j, k] = np.interp(times, sp[:, 1], enu_to_ned_vector(sp[:, 5:8])[:, k])
+    if lead_s(rec) > 0:  # sent ahead of the reference: the plan at those times is what was meant
+        pos, vel = (x[:, idx] for x in plan.sample(times))
+    else:
+        pos, vel = _resampled(rows, [plan.homes[i] for i in idx], times)
     phases = [Phase(p.name, max(p.t_start, start) - start, min(p.t_end, end) - start, p.formation, p.layers)
               for p in plan.phases if p.t_end > start and p.t_start < end]
     vehicles = [dict(plan.vehicles[i], index=j, active=True) for j, i in enumerate(idx)]
     return Plan(vehicles=vehicles, formations=plan.formations, assignment=[], phases=phases, sample_hz=hz,
                 positions=pos, velocities=vel, limits=plan.limits, show=plan.show,
                 options={**plan.options, "replay_of": str(rec.path)}, fleet=plan.fleet, safety=None)
+
+
+def _resampled(rows: dict[int, np.ndarray], homes: list[np.ndarray], times: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Show-frame positions and velocities (S, n, 3) of the vehicles' setpoint rows (by sysid) at plan times."""
+    pos = np.zeros((len(times), len(rows), 3))
+    vel = np.zeros_like(pos)
+    for j, sid in enumerate(sorted(rows)):
+        sp, home = rows[sid], homes[j]
+        for k in range(3):
+            pos[:, j, k] = np.interp(times, sp[:, 1], ned_to_enu(sp[:, 2:5], home)[:, k])
+            # the NED <-> ENU swap is its own inverse
+            vel[:, j, k] = np.interp(times, sp[:, 1], enu_to_ned_vector(sp[:, 5:8])[:, k])
+    return pos, vel
 
 
 def rehomed(recorded: Plan, origins: dict[int, np.ndarray], tolerance_m: float) -> Plan:

@@ -154,15 +154,29 @@ def record_streams(path: Path) -> Iterator[Stream]:
         yield Stream(f"{path.name} {names.get(sid, sid)}", setpoints, references(rec, sid, sp)[:, 1:], tm[:end, :7])
 
 
-def shared_streams(data: Path) -> list[Stream]:
-    """Every stream of a folder laid out as tests/data/px4-sitl: the records, then the response runs."""
+def shared_records(data: Path) -> list[Path]:
+    """The mission record folders of a folder laid out as tests/data/px4-sitl, by name."""
+    return sorted(p for p in data.iterdir() if p.is_dir())
+
+
+def shared_streams(data: Path, records: list[Path] | None = None) -> list[Stream]:
+    """Every stream of a folder laid out as tests/data/px4-sitl: the records (or those given), then the
+    response runs."""
     out: list[Stream] = []
-    for rec in sorted(p for p in data.iterdir() if p.is_dir()):
+    for rec in shared_records(data) if records is None else records:
         out.extend(record_streams(rec))
     for name in ("response.jsonl", "response.jsonl.gz"):
         if (data / name).is_file():
             out.extend(response_streams(data / name))
     return out
+
+
+def record_comparison(path: Path, airframe: Airframe = Airframe(), wander_seeds: int = 0) -> Comparison:
+    """A whole record: PX4's worst tracking error over all its vehicles against the fake's (each vehicle's
+    worst averaged over the seeds, then the worst vehicle), and the worst RMS difference of a vehicle."""
+    rows = [compare(s, airframe, wander_seeds=wander_seeds) for s in record_streams(path)]
+    return Comparison(path.name, max(r.px4_max_m for r in rows), max(r.fake_max_m for r in rows),
+                      max(r.rms_diff_m for r in rows))
 
 
 def fidelity_table(mean: list[Comparison], wander: list[Comparison]) -> str:
@@ -178,22 +192,25 @@ def fidelity_table(mean: list[Comparison], wander: list[Comparison]) -> str:
 
 
 
-def plan_streams(plan: Plan, drag: float, rate_hz: float = 20.0, telemetry_hz: float = 30.0) -> list[Stream]:
+def plan_streams(plan: Plan, drag: float, lead_s: float = 0.0, rate_hz: float = 20.0,
+                 telemetry_hz: float = 30.0) -> list[Stream]:
     """Each flying vehicle's offboard stretch of a plan as the fleet manager streams it.
 
-    Setpoints at `rate_hz` with the acceleration feed-forward (plus `drag` times the velocity, as
-    `fleet.stream` sends it); the fake is then flown on them exactly as on PX4's records."""
+    Setpoints at `rate_hz` with the acceleration feed-forward (plus `drag` times the velocity), taken
+    `lead_s` ahead of the reference (up to the plan's last hover), as `fleet.stream` sends them; the
+    reference is the plan itself. The fake is then flown on them exactly as on PX4's records."""
     path = PlanPath(plan)
     t_sp = np.arange(path.start, path.end, 1.0 / rate_hz)
     t_tm = np.arange(path.start, path.end, 1.0 / telemetry_hz)
-    states = [path.ned_state(t) for t in t_sp]
+    states = [path.ned_state(min(t + lead_s, path.end)) for t in t_sp]
     pos = np.stack([s[0] for s in states], 1)  # (N, k, 3)
     vel = np.stack([s[1] for s in states], 1)
     acc = np.stack([s[2] for s in states], 1) + drag * vel
+    ref = np.stack([path.ned_state(t)[0] for t in t_sp], 1)
     out = []
     for i, sid in enumerate(path.sysids):
-        ref = np.stack([np.interp(t_tm, t_sp, pos[i, :, k]) for k in range(3)], 1)
-        telemetry = np.column_stack([t_tm, ref, np.zeros_like(ref)])  # only the first row (at rest) is used
+        at_tm = np.stack([np.interp(t_tm, t_sp, ref[i, :, k]) for k in range(3)], 1)
+        telemetry = np.column_stack([t_tm, at_tm, np.zeros_like(at_tm)])  # only the first row (at rest) is used
         out.append(Stream(f"{plan.names[plan.sysids.index(sid)]}", np.column_stack([t_sp, pos[i], vel[i], acc[i]]),
-                          pos[i], telemetry))
+                          ref[i], telemetry))
     return out
