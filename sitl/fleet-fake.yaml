@@ -46,3 +46,4 @@ limits:                 # Skybrush Studio's safety-check defaults, but accelerat
 
 airframe:               # what the ground station knows of the vehicles, to fly them close to the plan
   drag: 1.0             # 1/s, linear drag per unit mass, fed forward as drag * velocity (SIH: SIH_KDV / SIH_MASS)
+  lead_s: 0.1           # s the setpoint sent runs ahead of the plan: PX4 SITL followed 0.1 s late
