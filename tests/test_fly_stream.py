@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -13,6 +15,7 @@ from clipswarm_gcs.fleet.vehicle import VehicleState
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.frames import enu_to_ned
+from clipswarm_gcs.mission.analysis import references
 from clipswarm_gcs.planning.planner import plan_show
 from clipswarm_gcs.sitl.section import sitl_fleet_config
 
@@ -190,3 +193,21 @@ def test_a_descent_sinks_over_its_point_to_below_the_ground(path):
     assert radios[0].sent[0][2] == 0.5 and radios[0].sent[1] == [0.0, 0.0, 0.7]
     stream.release(radios[0].sysid)
     assert not stream.streamed(radios[0].sysid)
+
+
+def test_a_record_sent_ahead_is_measured_from_the_plan_at_its_plan_times(path):
+    """What the record keeps of a setpoint is what was sent; with a lead, the reference is the plan."""
+    plan = path.plan
+    stream, radios, feed, now = streaming(path, 0.1)
+    t = mid_transit(path)
+    stream.plan_clock.run(0.0, t, 1.0, stop_at=path.end)
+    stream.tick()
+    stream.hold(radios[0].sysid, [1.0, 2.0, -3.0])
+    stream.tick()
+    sid = radios[0].sysid
+    rows = np.array([[0.0, pt, *ned, *vel, *acc] for s, pt, ned, vel, acc in feed.rows if s == sid])
+    for lead, expected in ((0.1, path.ned_state(t)[0][0]), (0.0, path.ned_state(t + 0.1)[0][0])):
+        rec = SimpleNamespace(plan=plan.to_dict(), fleet={"config": {"airframe": {"lead_s": lead}}})
+        meant = references(rec, sid, rows)
+        np.testing.assert_allclose(meant[0, 1:], expected, atol=1e-9)
+        assert meant[1, 1:].tolist() == [1.0, 2.0, -3.0]  # a hold is where it was meant to be
