@@ -47,7 +47,7 @@ TRACKING_ALLOWANCE_M = 1.0
 
 
 LEAD_S = 0.1
-"""Default of `airframe.lead_s` (s): how late PX4 SITL followed the reference with drag feed-forward (see `Airframe`)."""
+"""Default of `airframe.lead_s` (s): how late PX4 SITL followed its reference with the drag term (`Airframe`)."""
 
 
 class _Model(BaseModel):

@@ -79,9 +79,10 @@ async def land_when_settled(vehicles: Sequence[Vehicle], clock: Callable[[], flo
                             descend: Callable[[int, float, float], None] | None = None) -> None:
     """Fly each vehicle down to the ground (`descend(sysid, speed, below)`) as soon as it has settled
     on its setpoint, the rest at the timeout, and hand it to `land` (sysids) once on the ground (or
-    once its descent is overdue); without `descend`, hand it to `land` at once. Tell the feed of each one. `land` is awaited on every step, with
-    the vehicles that got down since the last (often none), so that it can look after others
-    meanwhile; `check` runs on every step too (the flight's fault check: it may raise to stop the wait)."""
+    once its descent is overdue); without `descend`, hand it to `land` at once. Tell the feed of
+    each one. `land` is awaited on every step, with the vehicles that got down since the last (often
+    none), so that it can look after others meanwhile; `check` runs on every step too (the flight's
+    fault check: it may raise to stop the wait)."""
     rule = Settling()
     start = clock()
     waiting = {v.sysid: v for v in vehicles}

@@ -6,10 +6,9 @@ time (running, frozen, or running back when the fleet goes home along the plan);
 `SetpointStream` is the single asyncio task that sends them all on absolute deadlines
 and measures its own jitter, and tells `Lights` the plan's light at the time it flies.
 
-PX4 follows a moving setpoint a few tenths of a second late even with full feed-forward
-(PX4 SITL: 15 m in 5 s, 2.7 m worst error sent on time, 1.3 m sent 0.3 s ahead, 0.8 m sent
-0.5 s ahead). So the stream sends the plan's state `lead_s` of mission time ahead of the
-reference, along the plan clock: running, the plan at t + lead; running back, at t - lead;
+PX4 follows a moving setpoint late even with full feed-forward (PX4 SITL's shows with the drag
+term: 0.1 s; see `fleet_file.Airframe.lead_s`). So the stream sends the plan's state `lead_s` of
+mission time ahead of the reference, along the plan clock: running, the plan at t + lead; running back, at t - lead;
 frozen or holding, the point itself. The vehicle is meant to be at the reference, so that is
 the setpoint its tracking error (and the watchdog) is measured from; the record keeps what was
 sent, with the reference's plan time beside it.
@@ -146,8 +145,8 @@ class SetpointStream:
     """Sends every streamed vehicle its setpoint once per tick, on absolute deadlines.
 
     A vehicle is either following the plan (at the shared `PlanClock`), holding a
-    fixed point, descending to the ground, or not streamed (handed to a PX4 mode such as Land). A late tick
-    is not made up: the next deadline is the next one in the future. The vehicles
+    fixed point, descending to the ground, or not streamed (handed to a PX4 mode such
+    as Land). A late tick is not made up: the next deadline is the next one in the future. The vehicles
     that follow the plan are sent its state `lead_s` ahead (see above) and are given
     its light at the reference's plan time (`lights`).
     """
@@ -239,7 +238,7 @@ class SetpointStream:
             elif sid in self._descents:
                 n, e, d, since, speed, below = self._descents[sid]
                 ned, vv, aa, tp = [n, e, min(d + speed * (now - since), below)], [0.0, 0.0, speed], _STILL, math.nan
-                meant = ned
+                meant = ned  # it is meant to sink: no tracking error to speak of once down
             else:
                 continue
             v.send_setpoint(ned, vv, aa, 0.0)
