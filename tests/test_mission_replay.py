@@ -44,11 +44,12 @@ def plan():
     return plan_show(fleet, [f])
 
 
-def write_record(path, plan, *, complete=True):
-    """What the manager writes: setpoints at 20 Hz from the plan, telemetry at 30 Hz (vehicle 1 off by OFFSET)."""
+def write_record(path, plan, *, complete=True, fleet=None, lead_s=0.0):
+    """What the manager writes: setpoints at 20 Hz from the plan (sent `lead_s` ahead), telemetry at 30 Hz
+    (vehicle 1 off by OFFSET)."""
     clock = StepClock()
     w = MissionWriter(path, meta={"command": "fly", "prompt": "a diamond"}, clock=clock, flush_interval=3600)
-    w.fleet(None, "sitl: {count: 4}\n", plan.fleet)
+    w.fleet(None, "sitl: {count: 4}\n", plan.fleet if fleet is None else fleet)
     w.plan(plan.to_dict())
     p = PlanPath(plan)
     t_sp = np.union1d(np.arange(p.start, p.end, 0.05), [p.end])  # the stream ends on the plan's end
@@ -58,7 +59,8 @@ def write_record(path, plan, *, complete=True):
         clock.t = 10.0 + t  # mission time: the plan started 10 s into the record
         ned, vel, acc = p.ned_state(t)
         if np.isclose(t_sp, t).any():
-            w.setpoints([clock.t] * len(p.sysids), p.sysids, [t] * len(p.sysids), ned, vel, acc)
+            sent = p.ned_state(min(t + lead_s, p.end))
+            w.setpoints([clock.t] * len(p.sysids), p.sysids, [t] * len(p.sysids), *sent)
         for i, sid in enumerate(p.sysids):
             if np.isclose(t_tm, t).any():
                 off = OFFSET if sid == 1 else 0.0
@@ -140,6 +142,20 @@ def test_recorded_plan_is_the_flown_part_of_the_plan(record, plan):
     np.testing.assert_allclose(again.sample(t)[0], plan.sample(t + p.start)[0][:, rows], atol=0.01)
     assert [ph.name for ph in again.phases] == [ph.name for ph in plan.phases if ph.name not in ("takeoff", "land")]
     assert PlanPath(again).start == 0.0
+
+
+@pytest.mark.parametrize("lead_s", [0.0, 0.5])
+def test_a_record_flies_again_as_the_reference_its_setpoints_were_sent_for(plan, tmp_path, lead_s):
+    """Setpoints sent on time (as records from before `airframe.lead_s`) are the plan flown; sent
+    ahead, they are read as the plan at their plan times, not as where they pointed."""
+    fleet = {**plan.fleet, "airframe": {"drag": 1.0, **({"lead_s": lead_s} if lead_s else {})}}
+    sent = MissionRecord.load(write_record(tmp_path / RECORD_NAME, plan, fleet=fleet, lead_s=lead_s))
+    again, p = recorded_plan(sent), PlanPath(plan)
+    rows = [plan.sysids.index(s) for s in again.sysids]
+    t = np.linspace(0.0, again.duration, 400)
+    np.testing.assert_allclose(again.sample(t)[0], plan.sample(t + p.start)[0][:, rows], atol=0.01)
+    errors = {e.sysid: e for e in tracking_errors(sent)}  # the telemetry is on the plan (vehicle 1: OFFSET off)
+    assert max(e.max_m for sid, e in errors.items() if sid != 1) < 0.01
 
 
 def test_a_record_flies_again_from_where_the_vehicles_stand_as_a_new_plan(record):
