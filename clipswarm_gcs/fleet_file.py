@@ -141,6 +141,9 @@ class Limits(_Model):
     `min_separation` is what the vehicles must keep; `tracking_allowance` is how far each may be
     off its setpoint, so the plan is checked to keep its setpoints `checked_separation` =
     min_separation + 2 * tracking_allowance apart (homes too: vehicles take off and land there).
+    The allowance is about where the vehicles really are: 1 m suits RTK-grade positions; with plain
+    GPS, PX4's estimate alone is 0.4-0.9 m off (PX4 SITL's true worst tracking: 1.4 m with 5 vehicles,
+    2.1 m with 12), so such a fleet needs about 2 m (docs/px4.md).
     """
 
     min_separation: PositiveFloat = 3.0
