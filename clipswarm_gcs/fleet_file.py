@@ -47,6 +47,10 @@ TRACKING_ALLOWANCE_M = 1.0
 """Default of `limits.tracking_allowance`: how far (m) a vehicle may be off its setpoint."""
 
 
+LEAD_S = 0.1
+"""Default of `airframe.lead_s` (s): how late PX4 SITL followed its reference with the drag term (`Airframe`)."""
+
+
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
@@ -142,6 +146,9 @@ class Limits(_Model):
     `min_separation` is what the vehicles must keep; `tracking_allowance` is how far each may be
     off its setpoint, so the plan is checked to keep its setpoints `checked_separation` =
     min_separation + 2 * tracking_allowance apart (homes too: vehicles take off and land there).
+    The allowance is about where the vehicles really are: 1 m suits RTK-grade positions; with plain
+    GPS, PX4's estimate alone is 0.4-0.9 m off (PX4 SITL's true worst tracking: 1.4 m with 5 vehicles,
+    2.1 m with 12), so such a fleet needs about 2 m (docs/px4.md).
     """
 
     min_separation: PositiveFloat = 3.0
@@ -187,9 +194,18 @@ class Airframe(_Model):
     integral carries `drag * v`: metres at show speeds. The stream adds `drag * v` to the
     acceleration it sends. PX4's SIH airframes have SIH_KDV / SIH_MASS = 1.0; 0 sends the plan's
     acceleration alone.
+
+    `lead_s`: how far ahead of the reference (s) the stream takes the setpoint it sends, since PX4
+    follows its setpoint late. With the acceleration feed-forward alone the lag is a few tenths of a
+    second (PX4 SITL flew a 15 m move in 5 s 2.7 m off sent on time, 1.3 m off sent 0.3 s ahead,
+    0.8 m off sent 0.5 s ahead); the drag term takes most of it away, and PX4 SITL's whole shows
+    flown with it followed the reference best 0.1 s late (the default). More than that overshoots:
+    on the calibrated fake, 0.3 s is as far off as none (scripts/tune_tracking.py). Tracking is
+    still measured from the reference; 0 sends the plan's state at the plan's time.
     """
 
     drag: NonNegativeFloat = 1.0
+    lead_s: float = Field(default=LEAD_S, ge=0.0, le=1.0)
 
 
 class FleetConfig(_Model):

@@ -331,7 +331,8 @@ class FleetManager:
         self._flight.flying = set(path.sysids)
         lights = Lights(self._flying, self.feed)
         self._stream = SetpointStream(self._flying, path, self.feed, self.clock, self.options.rate_hz,
-                                      drag=self.config.airframe.drag, lights=lights)
+                                      drag=self.config.airframe.drag, lead_s=self.config.airframe.lead_s,
+                                      lights=lights)
         self._path = path
         self._origins = origins = {**self._origins, **path.origins}
         self._watchdog = Watchdog(self._ordered(), self._flight, self.options, self.feed, self._faults.report,
@@ -526,8 +527,8 @@ class FleetManager:
         self._set_phase("settling", 1.0)
 
     async def _land(self) -> None:
-        """Land each vehicle of the show once it has settled on the plan's last hover, low over its
-        home; then disarm them."""
+        """Fly each vehicle of the show down to the ground over its home once it has settled on the plan's
+        last hover, hand it to PX4's Land there; then disarm them."""
         assert self._stream is not None
         stream = self._stream
         show = self._flight.in_show()
@@ -540,7 +541,12 @@ class FleetManager:
             for sid in ready:
                 self.vehicles[sid].state.status = Status.LANDING
 
-        await land_when_settled(self._to_do("land"), self.clock, self.feed, land, self._faults.raise_pending)
+        def descend(sid: int, speed_m_s: float, below_m: float) -> None:
+            stream.descend(sid, speed_m_s, below_m)
+            self.vehicles[sid].state.status = Status.LANDING
+
+        await land_when_settled(self._to_do("land"), self.clock, self.feed, land, self._faults.raise_pending,
+                                descend=descend)
         self._set_phase("landing")
         await self._wait(lambda: all(v.state.on_ground for v in vs), self.options.land_timeout_s,
                          lambda: FaultEvent(Fault.COMMAND_FAILED, next(v.sysid for v in vs if not v.state.on_ground),

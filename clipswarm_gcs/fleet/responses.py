@@ -106,7 +106,8 @@ class Responses:
         stream = self._stream
 
         def on_plan(sid: int) -> bool:
-            return stream is not None and stream.streamed(sid) and sid not in faulty and sid not in self._lost
+            return (stream is not None and stream.streamed(sid) and not stream.descending(sid) and sid not in faulty
+                    and sid not in self._lost)
 
         homeward = [s for s, a in actions.items() if a in (Action.LAND, Action.RETURN) and on_plan(s)]
         calls: dict[int, Callable[[], Awaitable[None]]] = {}
@@ -115,6 +116,8 @@ class Responses:
             if sid in self._lost:
                 self._release(sid)  # nothing reaches it; its own failsafe flies it
                 continue
+            if stream is not None and stream.descending(sid):
+                continue  # coming down over its home already: held or sent home it would climb again
             if act is Action.NONE or sid in homeward:
                 continue
             if act is Action.HOLD:
@@ -198,7 +201,8 @@ class Responses:
         among them; stretches where nobody moves are skipped. Of the two ways, the one that
         keeps farther from the vehicles that stay behind (held, faulty, lost) is taken, or the
         shorter one if both keep the checked separation from them (on to the end comes down to
-        the low hover over home, from which PX4 lands close to it).
+        the low hover over home, and from there to the ground under offboard as a show ends;
+        back to the first hover, PX4's Land comes down from it, straight over home too).
         """
         assert self._stream is not None and self._path is not None
         path, stream, clock = self._path, self._stream, self._clock
@@ -227,7 +231,9 @@ class Responses:
                 self._waiting_to_land.add(sid)
             await self._land_when_clear()
 
-        await land_when_settled([self._vehicles[s] for s in sysids if s not in self._lost], clock, self._feed, land)
+        down_to_ground = stream.descend if target == path.end else None  # from the low hover, as a show ends
+        await land_when_settled([self._vehicles[s] for s in sysids if s not in self._lost], clock, self._feed, land,
+                                descend=down_to_ground)
 
     def _clearance(self, moving: list[int], staying: list[int], t_from: float, t_to: float) -> float:
         """Closest approach of `moving` (flying the plan from t_from to t_to) to where `staying` are now."""
