@@ -6,6 +6,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 from fly_support import completed_flight, ever, last_value, min_separation_flown, only_record, run_cli, write_fleet
 
@@ -143,9 +144,12 @@ def test_replay_fly_flies_the_recorded_setpoints_again(flown):
     assert sorted(e.sysid for e in errors) == sorted(e.sysid for e in tracking_errors(rec)) == [1, 2, 3, 4, 5]
     for e in errors:
         assert e.max_m < 1.5, e
-    # the same path in the show frame: the re-flown setpoints span the same plan times
-    sp1, sp2 = rec.setpoints[1], second.setpoints[1]
-    assert abs((sp2[-1, 0] - sp2[0, 0]) - (sp1[-1, 0] - sp1[0, 0])) < 2.0
+    # the same path: the re-flown setpoints span as long a stretch of plan time (how long each waited to settle over home
+    # before coming down depends on its wander, not on the plan)
+    for sid in (1, 2, 3, 4, 5):
+        first, flown_again = rec.setpoints[sid][:, 1], second.setpoints[sid][:, 1]
+        assert np.ptp(flown_again[np.isfinite(flown_again)]) == \
+            pytest.approx(np.ptp(first[np.isfinite(first)]), abs=0.1), sid
 
 
 def test_dry_run_plans_and_exports_without_connecting(tmp_path):
