@@ -17,7 +17,7 @@ from clipswarm_gcs.formation.types import CANVAS, Formation
 from clipswarm_gcs.planning.geometry import place_formation
 from clipswarm_gcs.planning.planner import column_crossings, plan_show
 from clipswarm_gcs.planning.reform import reform, reform_on_ground, remaining
-from clipswarm_gcs.planning.safety import check, in_keep_out
+from clipswarm_gcs.planning.safety import check, column_ends, footprint, in_keep_out, on_footprint
 from clipswarm_gcs.planning.types import Phase
 
 from plan_cases import diamond, fleet
@@ -214,11 +214,31 @@ def test_the_keep_out_column_refuses_a_plan_that_passes_through_it():
     low = plan.positions[k, 0] - [0.0, 0.0, 2 * config.limits.checked_separation]  # its column ends below the path
     assert not [v for v in check(plan.positions, plan.velocities, plan.sample_hz, config.limits,
                                  keep_out=low[None]).violations if v.kind == "keep_out"]
-    start = plan.positions[0, 0]  # a vehicle that starts in a column may leave it, not come back
-    back = [v for v in check(plan.positions, plan.velocities, plan.sample_hz, config.limits,
-                             keep_out=start[None]).violations if v.kind == "keep_out"]
-    assert len(back) == 1 and back[0].vehicles == [0]
-    assert back[0].t_first >= next(p.t_start for p in plan.phases if p.name == "descend")  # it lands there again
+    start = plan.positions[0, 0]  # a vehicle that starts in a column may leave it, not come back: lost on its
+    back = [v for v in check(plan.positions, plan.velocities, plan.sample_hz, config.limits,  # home, the lost
+                             keep_out=start[None]).violations if v.kind in ("keep_out", "footprint")]  # one stands
+    assert len(back) == 1 and back[0].vehicles == [0] and back[0].kind == "footprint"  # there when it lands
+    assert back[0].t_first >= next(p.t_start for p in plan.phases if p.name == "descend")
+    assert "lost vehicle on the ground" in back[0].describe(plan.names)
+
+
+def test_a_lost_vehicle_s_column_stands_until_it_must_be_down_then_its_footprint_on_the_ground():
+    limits = fleet(2).limits
+    lost = np.array([[0.0, 0.0, 14.0]])
+    down = column_ends(lost)[0]
+    assert down == pytest.approx(6.0 + 14.0 / 0.7 + 10.0)
+    times = np.arange(round((down + 2.0) * 10) + 1) / 10.0  # 10 Hz
+    track = np.zeros((len(times), 2, 3))
+    track[:, 1] = [20.0, 0.0, 5.0]  # vehicle 1 stays 20 m away; vehicle 0 comes 1 m beside it, 5 m up, from
+    track[:, 0] = np.where((times >= down - 1.0)[:, None], [1.0, 0.0, 5.0], [10.0, 0.0, 5.0])  # a second before
+    track[times >= down + 1.0, 0] = [1.0, 0.0, 0.0]  # it must be down, and stands there a second after
+    found = {v.kind: (v.t_first, v.t_last) for v in check(track, np.zeros_like(track), 10.0, limits,
+                                                          keep_out=lost).violations}
+    assert found["keep_out"] == pytest.approx((down - 1.0, down), abs=0.11)  # beside it: in its column, until down
+    assert found["footprint"] == pytest.approx((down + 1.0, times[-1]), abs=0.11)  # on the ground beside it
+    assert on_footprint(np.array([[footprint(limits) - 0.1, 0, 0], [footprint(limits) + 0.1, 0, 0],
+                                  [0, 0, footprint(limits) + 0.1]]), lost, limits)[0][:, 0].tolist() == \
+        [True, False, False]
 
 
 def test_column_crossings_are_exact():
@@ -228,14 +248,36 @@ def test_column_crossings_are_exact():
     assert column_crossings(starts, goals, column, 5.0).tolist() == [True, False, True, False, False, True]
 
 
-def test_a_plan_that_cannot_keep_out_of_a_column_says_why():
-    """Lost over the launch area, a vehicle comes down where another one lands: no plan may fly."""
+def lost_at(plan, formations, config, t, row, where):
+    """Re-form `plan` at `t` without `row`, lost over `where` (east, north) at its altitude; the others held still."""
+    pos, vel = plan.state_at(t)
+    keep = [i for i in range(len(plan.sysids)) if i != row]
+    lost = {plan.sysids[row]: np.r_[where, pos[row, 2]]}
+    return reform(plan, formations, t, [plan.sysids[i] for i in keep], pos[keep], 0 * vel[keep], lost, config)
+
+
+def test_a_vehicle_whose_home_a_lost_one_stands_on_lands_at_the_lost_one_s_home():
     config, formations = show("horizontal", center=(0.0, 0.0))
     plan = plan_show(config, formations)
-    result, *_ = drop(plan, formations, config, mid(plan, "hold"), rows=(5, 6))
+    result = lost_at(plan, formations, config, mid(plan, "hold"), 5, plan.homes[6, :2] + [0.5, 0.0])
+    assert result.ok, result.reason
+    new = result.plan
+    landed = new.positions[-1]
+    moved = np.flatnonzero(np.linalg.norm(landed - new.homes, axis=1) > 1e-3)
+    assert new.sysids[moved[0]] == plan.sysids[6] and len(moved) == 1
+    assert np.allclose(landed[moved[0]], plan.homes[5], atol=2e-4)
+    assert np.allclose(new.homes, plan.homes[[i for i in range(12) if i != 5]])  # its origin is still its home
+
+
+def test_a_plan_that_cannot_keep_out_of_a_column_says_why():
+    """Lost over the launch area between two homes, its own and a neighbour's: the neighbour has no free home
+    to land at, and the lost vehicle will stand too near its own: no plan may fly."""
+    config, formations = show("horizontal", center=(0.0, 0.0))
+    plan = plan_show(config, formations)
+    result = lost_at(plan, formations, config, mid(plan, "hold"), 5, (plan.homes[5, :2] + plan.homes[6, :2]) / 2)
     assert not result.ok and result.plan is not None
-    assert result.reason.startswith("the re-formed plan fails its safety check: ")
-    assert "lost vehicle's column" in result.reason and "\n" not in result.reason
+    assert result.reason.startswith("the re-formed plan fails its safety check: drone-7: ")
+    assert "lost vehicle on the ground" in result.reason and "\n" not in result.reason
 
 
 def test_a_re_formed_show_re_forms_again():

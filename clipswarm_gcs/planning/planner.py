@@ -33,11 +33,13 @@ check (`safety.check`).
 
 Re-planned in flight, the fleet first brakes on the lines it flies (one common profile, so every
 pair's relative motion stays a straight line), and keeps out of the columns below vehicles that
-were lost: cruises take layers that avoid them, and the way home first climbs over them.
+were lost while they stand (`safety.column_ends`): cruises take layers that avoid them, the way
+home first climbs over them; a move that still enters one waits until it is down.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from time import perf_counter
 
@@ -48,12 +50,14 @@ from clipswarm_gcs.fleet_file import FleetConfig, Limits
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.planning.assign import METHODS, Method, assign
 from clipswarm_gcs.planning.geometry import UP, PlacedFormation, place_formation
-from clipswarm_gcs.planning.safety import check
+from clipswarm_gcs.planning.safety import check, column_ends
 from clipswarm_gcs.planning.trajectory import Motion, brake, capt_move, hold, line_moves
 from clipswarm_gcs.planning.types import Phase, Plan
 
-MAX_LAYERS = 8
-"""Layers tried per vehicle before leaving a conflict to the safety check."""
+MAX_LAYERS = 12
+"""Layers tried per vehicle before leaving a conflict to the safety check (a vehicle takes the lowest
+that clears, so more only matter where fewer would fail: a re-formed show coming home from a shape
+moved clear of a lost vehicle's column over the launch area needed ten)."""
 MARGIN = 0.01
 """Metres added to the checked separation when looking for conflicts, so rounding cannot tip a pair
 under it."""
@@ -101,8 +105,13 @@ def cruise_conflicts(starts: np.ndarray, goals: np.ndarray, min_sep: float, bloc
 
 
 def column_crossings(starts: np.ndarray, goals: np.ndarray, columns: np.ndarray, radius: float) -> np.ndarray:
-    """(n,) segments from `starts` to `goals` that enter a keep-out column (`safety.in_keep_out`) of
-    `radius`, standing below each of `columns` (D, 3) up to `radius` above it. Exact: a segment is
+    """(n,) segments from `starts` to `goals` that enter a keep-out column (`column_hits`)."""
+    return column_hits(starts, goals, columns, radius).any(axis=1)
+
+
+def column_hits(starts: np.ndarray, goals: np.ndarray, columns: np.ndarray, radius: float) -> np.ndarray:
+    """(n, D): which segments from `starts` to `goals` enter which keep-out column (`safety.in_keep_out`)
+    of `radius`, standing below each of `columns` (D, 3) up to `radius` above it. Exact: a segment is
     horizontally inside a column on one interval of its parameter, and its altitude is linear in it.
     A segment that starts inside a column and moves away from it is leaving it, which does not count."""
     a = starts[:, None, :2] - columns[None, :, :2]  # (n, D, 2)
@@ -117,7 +126,7 @@ def column_crossings(starts: np.ndarray, goals: np.ndarray, columns: np.ndarray,
     z0, dz, top = starts[:, None, 2], (goals - starts)[:, None, 2], columns[None, :, 2] + radius
     low = np.minimum(z0 + lo * dz, z0 + hi * dz) <= top
     leaving = (cc < 0) & (ad >= 0) & (z0 <= top)  # inside already, moving out
-    return ((lo < hi) & low & ~leaving).any(axis=1) if len(columns) else np.zeros(len(starts), bool)
+    return (lo < hi) & low & ~leaving
 
 
 def choose_layers(starts: np.ndarray, goals: np.ndarray, step_s: np.ndarray, step_g: np.ndarray,
@@ -224,6 +233,11 @@ class Timeline:
         if motion.duration > 0:
             self.items.append((name, motion, formation, layers))
 
+    @property
+    def duration(self) -> float:
+        """Plan time (s) at the end of the phases added so far, on the sample grid."""
+        return sum(round(motion.duration / self.dt) for _, motion, _, _ in self.items) * self.dt
+
     def add_move(self, names: tuple[str, str, str], move: Move, formation: int | None) -> None:
         layers = int(move.layers.max(initial=0)) + 1
         for name, motion in zip(names, (move.leave, move.cruise, move.arrive)):
@@ -244,10 +258,49 @@ class Timeline:
         return pos, vel, phases
 
 
+def columns_entered(move: Move, columns: np.ndarray, radius: float, then: np.ndarray | None = None) -> np.ndarray:
+    """(D,) which keep-out columns (`column_hits`) any vehicle enters on the legs of `move`, or on from its
+    end to `then` (n, 3) if given (the landing after a way home)."""
+    corners = [move.leave.base, move.cruise.base, move.arrive.base, move.arrive.end, *([] if then is None else [then])]
+    entered = np.zeros(len(columns), bool)
+    for a, b in zip(corners, corners[1:]):
+        entered |= column_hits(a, b, columns, radius).any(axis=0)
+    return entered
+
+
+def wait_for_columns(timeline: Timeline, build: Callable[[np.ndarray | None], Move], keep_out: np.ndarray | None,
+                     radius: float, wait: tuple[str, int | None], then: np.ndarray | None = None) -> Move:
+    """The move `build` makes around the keep-out columns still standing when it starts (`safety.column_ends`).
+
+    Where it would still enter one (a way home under a lost vehicle, no layer round it, too high to
+    climb over), or where the layers round the columns leave two vehicles too close that would not be
+    without them, the fleet first holds where it is until those columns are down (a phase named and
+    numbered as `wait` gives), and the move is made again round the columns left. Better a show that
+    holds a while than one that lands everyone."""
+    if keep_out is None or not len(keep_out):
+        return build(None)
+    columns = np.asarray(keep_out, float).reshape(-1, 3)
+    ends = column_ends(columns)
+
+    def too_close(move: Move) -> int:
+        return len(cruise_conflicts(move.cruise.base, move.arrive.base, radius))
+
+    while True:
+        live = ends > timeline.duration
+        move = build(columns[live])
+        entered = columns_entered(move, columns[live], radius, then)
+        if not entered.any():
+            if not live.any() or not too_close(move) or too_close(build(columns[:0])):
+                return move
+            entered[:] = True  # the layers round the columns cost the separation: wait for all of them
+        until = float(ends[live][entered].max())
+        timeline.add(wait[0], hold(move.leave.base, until - timeline.duration, timeline.dt), wait[1])
+
+
 def plan_show(fleet: FleetConfig, formations: list[Formation | PlacedFormation], options: PlanOptions = PlanOptions(),
               starts: np.ndarray | None = None, velocities: np.ndarray | None = None,
               timings: dict[str, float] | None = None, airborne: np.ndarray | None = None,
-              keep_out: np.ndarray | None = None) -> Plan:
+              keep_out: np.ndarray | None = None, landings: np.ndarray | None = None) -> Plan:
     """Plan the fleet through `formations` and back home; `starts`/`velocities` (N, 3) default to
     everyone at rest at home (show frame). The returned plan carries its safety report.
 
@@ -258,7 +311,9 @@ def plan_show(fleet: FleetConfig, formations: list[Formation | PlacedFormation],
     is `leave`, `reform`, `approach` instead of the take-off; with no formation left it flies
     straight home. `keep_out` (D, 3) are where vehicles were lost: the plan keeps out of the
     columns below them (`safety.check`), its cruises by their layers, its way home by first
-    climbing, the fleet as one, over those it would cross (`climb`). `timings`, if given,
+    climbing, the fleet as one, over those it would cross (`climb`), or by waiting for them to be down.
+    `landings` (N, 3), default the homes, are where the vehicles land (a re-formed show lands one whose
+    home a lost vehicle stands on at a home left free). `timings`, if given,
     receives the seconds spent in assignment, trajectories and safety check."""
     clock = timings if timings is not None else {}
     for stage in ("assignment", "trajectories", "safety"):
@@ -279,7 +334,8 @@ def plan_show(fleet: FleetConfig, formations: list[Formation | PlacedFormation],
         raise UserError(f"start positions have shape {current.shape}, the fleet needs {homes.shape}")
     n = len(homes)
     timeline = Timeline(current, dt)
-    common = dict(dt=dt, layer_spacing=show.layer_spacing, repair=options.repair, keep_out=keep_out)
+    common = dict(dt=dt, layer_spacing=show.layer_spacing, repair=options.repair)
+    radius = limits.checked_separation + MARGIN
 
     assignment: list[list[int]] = []
     layers: list[list[int]] = []
@@ -304,11 +360,13 @@ def plan_show(fleet: FleetConfig, formations: list[Formation | PlacedFormation],
         if k == 0 and takeoff:
             move = layered_move(current, goals, limits, start_normal=UP, goal_normal=shape.normal,
                                 start_offset=np.where(active, goals[:, 2] - current[:, 2], 0.0),
-                                moving=active, velocities=velocities, **common)
+                                moving=active, velocities=velocities, keep_out=keep_out, **common)
             names = ("takeoff", "transit", "approach")
         else:
-            move = layered_move(current, goals, limits, start_normal=normal, goal_normal=shape.normal,
-                                moving=active, **common)
+            move = wait_for_columns(
+                timeline, lambda live, s=current, g=goals, n_s=normal, n_g=shape.normal: layered_move(
+                    s, g, limits, start_normal=n_s, goal_normal=n_g, moving=active, keep_out=live, **common),
+                keep_out, radius, ("wait", k) if k == 0 else ("hold", k - 1))
             names = ("leave", "reform" if k == 0 else "transition", "approach")
         timeline.add_move(names, move, k)
         timeline.add("hold", hold(goals, show.hold, dt), k)
@@ -316,18 +374,23 @@ def plan_show(fleet: FleetConfig, formations: list[Formation | PlacedFormation],
         layers.append(move.layers.tolist())
         current, normal = goals, shape.normal
 
-    hover = homes + np.where(active, LAND_HOVER_M, 0.0)[:, None] * UP
-    height = over_columns(current, hover, active, keep_out, limits)
+    ground = homes if landings is None else np.asarray(landings, float)
+    hover = ground + np.where(active, LAND_HOVER_M, 0.0)[:, None] * UP
+    standing = None if keep_out is None else \
+        np.asarray(keep_out, float).reshape(-1, 3)[column_ends(keep_out) > timeline.duration]
+    height = over_columns(current, hover, active, standing, limits)
     if height > 0:  # the whole fleet rises as one, so no two come nearer, to fly home over the columns
         lifted = current + np.where(active, height, 0.0)[:, None] * UP
         timeline.add("climb", line_moves(current, lifted, limits, dt))
         current = lifted
     landing = limits.model_copy(update={"max_speed_down": min(limits.max_speed_down, LAND_DESCENT_M_S)})
-    move = layered_move(current, hover, limits, start_normal=normal, goal_normal=UP,
-                        goal_offset=np.where(active, current[:, 2] - hover[:, 2], 0.0), moving=active,
-                        arrive_limits=landing, **common)
+    move = wait_for_columns(
+        timeline, lambda live: layered_move(current, hover, limits, start_normal=normal, goal_normal=UP,
+                                            goal_offset=np.where(active, current[:, 2] - hover[:, 2], 0.0),
+                                            moving=active, arrive_limits=landing, keep_out=live, **common),
+        keep_out, radius, ("hold", len(placed) - 1) if placed else ("wait", None), then=ground)
     timeline.add_move(("leave", "return", "descend"), move, None)
-    timeline.add("land", line_moves(hover, homes, landing, dt))
+    timeline.add("land", line_moves(hover, ground, landing, dt))
     layers.append(move.layers.tolist())
 
     positions, vels, phases = timeline.sample()

@@ -8,13 +8,17 @@ where the vehicles are now (`plan_show` with airborne starts). Past the last for
 plan flies straight home.
 
 A vehicle lost in the air comes down below where it was lost: the new plan is checked against a
-keep-out column under each (`safety.in_keep_out`), and its cruises take layers that keep out of
-them (`planner.choose_layers`). No formation point may lie in a column. A shape that one cuts is
-moved along its normal until none does, a vertical one in depth, a horizontal one up: seen from
-the audience it stays where it was, whole. Where no such move clears it (the ceiling, the
-geofence) the points inside are left out rather than the shape turned, so the audience keeps
-seeing it where it was, dark only around the lost lights: laid for that many more vehicles, the
-rest of the outline stays as evenly lit as without the columns.
+keep-out column under each (`safety.in_keep_out`) while it can still be coming down
+(`safety.column_ends`), and against its footprint on the ground after that; its cruises take
+layers that keep out of the columns (`planner.choose_layers`), and a move that cannot waits for
+them to be down (`planner.wait_for_columns`). A vehicle whose home a lost one will stand on lands
+at a home a lost vehicle left free. Where the plan still fails its check, other ways are tried in
+turn, the first that passes wins (`_strategies`). No formation point may lie in a column. A shape
+that one cuts is moved along its normal until none does, a vertical one in depth, a horizontal one
+up: seen from the audience it stays where it was, whole. Where no such move clears it (the
+ceiling, the geofence) the points inside are left out rather than the shape turned, so the
+audience keeps seeing it where it was, dark only around the lost lights: laid for that many more
+vehicles, the rest of the outline stays as evenly lit as without the columns.
 """
 
 from __future__ import annotations
@@ -32,8 +36,9 @@ from clipswarm_gcs.formation.layout import (ON_OUTLINE, LayoutError, distance_to
                                             outline_unit, relaid)
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.planning.geometry import UP, PlacedFormation, place_formation, required_spacing
+from clipswarm_gcs.planning.assign import METHODS, assign
 from clipswarm_gcs.planning.planner import PlanOptions, plan_show
-from clipswarm_gcs.planning.safety import in_keep_out
+from clipswarm_gcs.planning.safety import in_keep_out, on_footprint
 from clipswarm_gcs.planning.types import Plan
 from clipswarm_gcs.polygon import points_in_polygon
 
@@ -126,15 +131,63 @@ def _replan(plan: Plan, formations: Sequence[Formation], kept: list[int], sysids
     except (LayoutError, UserError) as err:
         return Reform(None, kept, timings, f"the formations cannot be re-drawn for {len(sysids)} vehicles: {err}")
     timings["layout"] = perf_counter() - t0
-    if airborne is not None and airborne[2] == 0:  # a vertical shape's normal: leave on the side the fleet
-        ahead = (shapes[0].targets if shapes else config.homes()).mean(axis=0) - starts.mean(axis=0)
-        airborne = airborne if airborne @ ahead >= 0 else -airborne  # goes next, no layer turning back
-    try:
-        new = plan_show(config, shapes, options, starts=starts, velocities=velocities, timings=timings,
-                        airborne=airborne, keep_out=columns)
-    except UserError as err:
-        return Reform(None, kept, timings, f"the re-formed show cannot be planned: {err}")
-    return Reform(new, kept, timings, _failed(new), new.assignment)
+    home_of = dict(zip(plan.sysids, plan.homes))
+    landings = _landings(config.homes(), np.array([home_of[s] for s in dropped if s in home_of]).reshape(-1, 3),
+                         columns, fleet)
+    first: Reform | None = None
+    for method, normal in _strategies(options, airborne, shapes, starts, config):
+        tried: dict[str, float] = {}
+        try:
+            new = plan_show(config, shapes, replace(options, assignment=method), starts=starts,
+                            velocities=velocities, timings=tried, airborne=normal, keep_out=columns,
+                            landings=landings)
+        except UserError as err:
+            return Reform(None, kept, timings, f"the re-formed show cannot be planned: {err}")
+        for stage, seconds in tried.items():
+            timings[stage] = timings.get(stage, 0.0) + seconds
+        result = Reform(new, kept, timings, _failed(new), new.assignment)
+        if result.ok:
+            return result
+        first = first or result
+    assert first is not None
+    return first
+
+
+def _landings(homes: np.ndarray, left: np.ndarray, columns: np.ndarray, fleet: FleetConfig) -> np.ndarray:
+    """Where each vehicle lands: its home, or, where a lost vehicle will stand within the footprint
+    (`safety.on_footprint`) of it, the nearest of the homes the lost vehicles `left` that none stands on.
+    Homes are laid out `checked_separation` apart, so landing at one of them keeps that distance."""
+    if not len(columns) or not len(left):
+        return homes
+    blocked = np.flatnonzero(on_footprint(homes, columns, fleet.limits)[0].any(axis=1))
+    free = left[~on_footprint(left, columns, fleet.limits)[0].any(axis=1)]
+    if not len(blocked) or not len(free):
+        return homes
+    moved = blocked[:len(free)]
+    target = assign(free, homes[moved])  # each blocked home gets the free one nearest overall
+    landings = homes.copy()
+    landings[moved[target[target >= 0]]] = free[target >= 0]
+    return landings
+
+
+def _strategies(options: PlanOptions, airborne: np.ndarray | None, shapes: list[PlacedFormation],
+                starts: np.ndarray, fleet: FleetConfig) -> list[tuple[str, np.ndarray | None]]:
+    """The ways to plan the re-formed show, tried in turn until one passes its check: the assignment
+    asked for, then the other; leaving along the normal of the shape the fleet is in (up between
+    shapes), then along that of the shape it flies to. Between two shapes in one plane (a transition
+    of upright shapes) the fleet still lies in that plane: leaving up, vehicles on different layers
+    rise past each other, leaving along the plane's normal keeps every pair as far apart as it is."""
+    methods = [options.assignment, *(m for m in METHODS if m != options.assignment)]
+    if airborne is None:
+        return [(m, None) for m in methods]
+    ahead = (shapes[0].targets if shapes else fleet.homes()).mean(axis=0) - starts.mean(axis=0)
+    normals: list[np.ndarray] = []
+    for normal in (np.asarray(airborne, float), *(s.normal for s in shapes[:1])):
+        if normal[2] == 0:  # a vertical shape's normal: leave on the side the fleet goes next, no layer turning back
+            normal = normal if normal @ ahead >= 0 else -normal
+        if not any(np.allclose(normal, n) for n in normals):
+            normals.append(normal)
+    return [(m, n) for n in normals for m in methods]
 
 
 def _placed(formation: Formation, vehicles: int, fleet: FleetConfig, columns: np.ndarray) -> PlacedFormation:
@@ -206,6 +259,6 @@ def _failed(plan: Plan) -> str:
     violations = plan.safety.violations if plan.safety else []
     if not violations:
         return ""
-    first = next((v for v in violations if v.kind == "keep_out"), violations[0])
+    first = next((v for v in violations if v.kind in ("keep_out", "footprint")), violations[0])
     more = f" (and {len(violations) - 1} more)" if len(violations) > 1 else ""
     return f"the re-formed plan fails its safety check: {first.describe(plan.names)}{more}"

@@ -11,8 +11,10 @@ fixed rate of at least 10 Hz), not at how the planner made them, and checks for 
 - ceiling: altitude at most `max_altitude`; geofence: inside the polygon, if one is set;
 - keep-out columns, if given: vehicles lost in the air come down straight below where they were
   lost, so no vehicle comes within `checked_separation` horizontally of one at or below its
-  altitude plus `checked_separation` (`in_keep_out`). A vehicle that starts inside a column (it
-  flew just below the lost one) may be there only until it first leaves it.
+  altitude plus `checked_separation` (`in_keep_out`), until the lost vehicle must be on the
+  ground (`column_ends`); from then on only a footprint around it on the ground stays
+  (`on_footprint`). A vehicle that starts inside a column (it flew just below the lost one) may
+  be there only until it first leaves it.
 
 Finite differences average over a sample interval, so they never exceed the true extremes of
 a smooth trajectory; a small relative tolerance absorbs rounding. Each violation names the
@@ -47,7 +49,19 @@ KINDS = {  # kind -> (what is measured, unit, how the value compares with the li
     "ceiling": ("altitude", "m", ">"),
     "geofence": ("distance outside the geofence", "m", ">"),
     "keep_out": ("horizontal distance to a lost vehicle's column", "m", "<"),
+    "footprint": ("horizontal distance to a lost vehicle on the ground", "m", "<"),
 }
+
+LOST_FAILSAFE_S = 6.0
+"""Seconds a lost vehicle may still hold where it was before it starts down: PX4 takes setpoints older
+than COM_OF_LOSS_T (1 s) as a loss, then holds COM_FAIL_ACT_T (5 s) before its land failsafe acts
+(defaults; the link was lost before the ground station gave up on it, so counted from the re-plan
+this is on the safe side)."""
+LOST_DESCENT_M_S = 0.7
+"""Slowest descent (m/s) of a lost vehicle that lands: PX4's MPC_LAND_SPEED default, what its landing
+slows to near the ground (it comes down at MPC_Z_V_AUTO_DN, 1 m/s, higher up)."""
+LOST_MARGIN_S = 10.0
+"""Seconds added to that, for a slower descent (wind, a weak battery) and landing detection."""
 
 
 @dataclass
@@ -175,17 +189,49 @@ def in_keep_out(points: np.ndarray, columns: np.ndarray, limits: Limits) -> tupl
     return (across < limits.checked_separation * (1 - REL_TOL) - 2 * RESOLUTION) & below, across
 
 
+def column_ends(columns: np.ndarray) -> np.ndarray:
+    """(D,) plan times (s from the re-plan) after which each lost vehicle at `columns` (D, 3) must be on the
+    ground: it holds `LOST_FAILSAFE_S`, then lands from its altitude no slower than `LOST_DESCENT_M_S`,
+    plus `LOST_MARGIN_S`. A column stands only until then."""
+    altitude = np.maximum(np.asarray(columns, float).reshape(-1, 3)[:, 2], 0.0)
+    return LOST_FAILSAFE_S + altitude / LOST_DESCENT_M_S + LOST_MARGIN_S
+
+
+def footprint(limits: Limits) -> float:
+    """Radius and height (m) kept clear around a lost vehicle standing on the ground: min_separation plus
+    one tracking allowance, the moving vehicle's (the one on the ground follows no setpoint). Homes are
+    `checked_separation` apart and a vehicle flies sideways only above `min_altitude`, so a lost vehicle
+    that came down near its home is no danger to the others landing at theirs."""
+    return limits.min_separation + limits.tracking_allowance
+
+
+def on_footprint(points: np.ndarray, columns: np.ndarray, limits: Limits) -> tuple[np.ndarray, np.ndarray]:
+    """Which `points` (..., 3) are within the ground footprint (`footprint`) of which lost vehicle
+    (D, 3), once down below where it was lost, and their horizontal distance to it: two (..., D) arrays."""
+    columns = np.asarray(columns, float).reshape(-1, 3)
+    across = np.linalg.norm(points[..., None, :2] - columns[:, :2], axis=-1)
+    near = footprint(limits) * (1 - REL_TOL) - 2 * RESOLUTION
+    return (across < near) & (points[..., None, 2] <= near), across
+
+
 def _keep_out(positions: np.ndarray, times: np.ndarray, columns: np.ndarray, limits: Limits) -> list[Violation]:
-    """One violation per vehicle and column it is inside, but for the stretch before it first leaves
-    a column it started in (it was flying just below the vehicle that was lost)."""
+    """One violation per vehicle and column it is inside while the column stands (`column_ends`), but for
+    the stretch before it first leaves a column it started in (it was flying just below the vehicle
+    that was lost); and one per vehicle and lost vehicle whose footprint it enters after that."""
     inside, across = in_keep_out(positions, columns, limits)  # (T, N, D)
+    standing = times[:, None, None] <= column_ends(columns)[None, None, :]
+    inside &= standing
     n_t = len(positions)
     first_out = np.where((~inside).any(axis=0), np.argmax(~inside, axis=0), n_t)  # (N, D)
     leaving = (np.arange(n_t)[:, None, None] < first_out) & (first_out < n_t)
     broken = inside & ~leaving
+    grounded = np.zeros_like(inside)
+    down = int(np.searchsorted(times, column_ends(columns).min(), side="right"))  # the first sample a column is gone
+    grounded[down:] = on_footprint(positions[down:], columns, limits)[0] & ~standing[down:]
     return [v for d in range(inside.shape[2])
-            for v in _per_vehicle("keep_out", broken[..., d], across[..., d], times, limits.checked_separation,
-                                  worst_is_min=True)]
+            for kind, mask, limit in (("keep_out", broken, limits.checked_separation),
+                                      ("footprint", grounded, footprint(limits)))
+            for v in _per_vehicle(kind, mask[..., d], across[..., d], times, limit, worst_is_min=True)]
 
 
 def check(positions: np.ndarray, velocities: np.ndarray, sample_hz: float, limits: Limits,
