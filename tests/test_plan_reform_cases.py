@@ -17,7 +17,7 @@ import pytest
 from clipswarm_gcs.fleet_file import FleetConfig, fleet_document
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.planning.reform import Reform, reform
-from clipswarm_gcs.planning.safety import check, column_ends
+from clipswarm_gcs.planning.safety import check, column_ends, in_keep_out
 from clipswarm_gcs.planning.types import Plan
 
 CASES = Path(__file__).parent / "data" / "reform-cases"
@@ -52,13 +52,20 @@ def test_a_recorded_drop_out_re_forms_into_a_plan_that_passes_its_check(name):
 
 def test_lost_above_the_launch_area_the_fleet_waits_for_it_to_come_down():
     """Vehicle 5 is lost 23 m up, early in the transit, over drone-2's way: no layer takes drone-2 round its
-    column and no climb over it fits under the ceiling, so the fleet holds until it must be down."""
+    column and no climb over it fits under the ceiling, so the fleet holds until it must be down; the two
+    held just inside its column, below it, first move out."""
     result, plan, case, lost, fleet = re_formed("lost-over-the-launch-area")
     new = result.plan
     down = float(column_ends(lost).max())
-    assert new.phases[0].name == "wait" and new.phases[0].t_end == pytest.approx(down, abs=1.5 / new.sample_hz)
-    moving = np.abs(np.diff(new.positions[: round(down * new.sample_hz)], axis=0)).max()
-    assert moving < 1e-9  # nobody moves while the lost vehicle can still be coming down
+    out, held = new.phases[:2]
+    assert out.name == held.name == "wait" and held.t_end == pytest.approx(down, abs=1.5 / new.sample_hz)
+    k_out, k_down = round(out.t_end * new.sample_hz), round(down * new.sample_hz)
+    moved = np.linalg.norm(new.positions[k_out] - new.positions[0], axis=1)
+    inside = np.flatnonzero(in_keep_out(new.positions[0], lost, fleet.limits)[0].any(axis=1))
+    assert [new.names[i] for i in inside] == ["drone-2", "drone-8"]  # 3.75 and 3.85 m beside it, below
+    assert np.array_equal(np.flatnonzero(moved > 1e-3), inside) and moved.max() < 0.3
+    assert np.abs(np.diff(new.positions[k_out:k_down], axis=0)).max() < 1e-9  # then nobody moves till it is down
+    assert not in_keep_out(new.positions[k_out:k_down], lost, fleet.limits)[0].any()
     assert np.allclose(new.positions[-1], new.homes, atol=2e-4)  # no lost vehicle stands on a home
 
 

@@ -268,33 +268,55 @@ def columns_entered(move: Move, columns: np.ndarray, radius: float, then: np.nda
     return entered
 
 
-def wait_for_columns(timeline: Timeline, build: Callable[[np.ndarray | None], Move], keep_out: np.ndarray | None,
-                     radius: float, wait: tuple[str, int | None], then: np.ndarray | None = None) -> Move:
-    """The move `build` makes around the keep-out columns still standing when it starts (`safety.column_ends`).
+def out_of_columns(points: np.ndarray, columns: np.ndarray, radius: float) -> np.ndarray:
+    """`points` (n, 3), those inside a keep-out column (`safety.in_keep_out`) moved straight out of it,
+    level, away from the lost vehicle, to `radius` from it."""
+    across = points[:, None, :2] - columns[None, :, :2]  # (n, D, 2)
+    distance = np.linalg.norm(across, axis=-1)
+    below = points[:, None, 2] <= columns[None, :, 2] + radius
+    inside = (distance < radius) & below
+    out = points.copy()
+    for i, d in zip(*np.nonzero(inside)):
+        away = across[i, d] / distance[i, d] if distance[i, d] > 0 else np.array([1.0, 0.0])
+        out[i, :2] = columns[d, :2] + radius * away
+    return out
+
+
+def wait_for_columns(timeline: Timeline, build: Callable[[np.ndarray, np.ndarray], Move], start: np.ndarray,
+                     keep_out: np.ndarray | None, limits: Limits, wait: tuple[str, int | None],
+                     then: np.ndarray | None = None) -> Move:
+    """The move `build` makes from `start` around the keep-out columns still standing when it starts
+    (`safety.column_ends`).
 
     Where it would still enter one (a way home under a lost vehicle, no layer round it, too high to
     climb over), or where the layers round the columns leave two vehicles too close that would not be
-    without them, the fleet first holds where it is until those columns are down (a phase named and
-    numbered as `wait` gives), and the move is made again round the columns left. Better a show that
-    holds a while than one that lands everyone."""
-    if keep_out is None or not len(keep_out):
-        return build(None)
-    columns = np.asarray(keep_out, float).reshape(-1, 3)
+    without them, the fleet first holds until those columns are down (a phase named and numbered as
+    `wait` gives), and the move is made again round the columns left: better a show that holds a
+    while than one that lands everyone. A vehicle that holds inside a column (it flew below the lost
+    one) first moves out of it, level (`out_of_columns`)."""
+    columns = np.zeros((0, 3)) if keep_out is None else np.asarray(keep_out, float).reshape(-1, 3)
     ends = column_ends(columns)
+    radius = limits.checked_separation + MARGIN
 
     def too_close(move: Move) -> int:
         return len(cruise_conflicts(move.cruise.base, move.arrive.base, radius))
 
     while True:
         live = ends > timeline.duration
-        move = build(columns[live])
+        move = build(start, columns[live])
+        if not live.any():
+            return move
         entered = columns_entered(move, columns[live], radius, then)
         if not entered.any():
-            if not live.any() or not too_close(move) or too_close(build(columns[:0])):
+            if not too_close(move) or too_close(build(start, columns[:0])):
                 return move
             entered[:] = True  # the layers round the columns cost the separation: wait for all of them
+        out = out_of_columns(start, columns[live], radius + MARGIN)
+        if not np.array_equal(out, start):
+            timeline.add(wait[0], line_moves(start, out, limits, timeline.dt), wait[1])
+            start = out
         until = float(ends[live][entered].max())
-        timeline.add(wait[0], hold(move.leave.base, until - timeline.duration, timeline.dt), wait[1])
+        timeline.add(wait[0], hold(start, until - timeline.duration, timeline.dt), wait[1])
 
 
 def plan_show(fleet: FleetConfig, formations: list[Formation | PlacedFormation], options: PlanOptions = PlanOptions(),
@@ -335,7 +357,6 @@ def plan_show(fleet: FleetConfig, formations: list[Formation | PlacedFormation],
     n = len(homes)
     timeline = Timeline(current, dt)
     common = dict(dt=dt, layer_spacing=show.layer_spacing, repair=options.repair)
-    radius = limits.checked_separation + MARGIN
 
     assignment: list[list[int]] = []
     layers: list[list[int]] = []
@@ -364,9 +385,9 @@ def plan_show(fleet: FleetConfig, formations: list[Formation | PlacedFormation],
             names = ("takeoff", "transit", "approach")
         else:
             move = wait_for_columns(
-                timeline, lambda live, s=current, g=goals, n_s=normal, n_g=shape.normal: layered_move(
+                timeline, lambda s, live, g=goals, n_s=normal, n_g=shape.normal: layered_move(
                     s, g, limits, start_normal=n_s, goal_normal=n_g, moving=active, keep_out=live, **common),
-                keep_out, radius, ("wait", k) if k == 0 else ("hold", k - 1))
+                current, keep_out, limits, ("wait", k) if k == 0 else ("hold", k - 1))
             names = ("leave", "reform" if k == 0 else "transition", "approach")
         timeline.add_move(names, move, k)
         timeline.add("hold", hold(goals, show.hold, dt), k)
@@ -385,10 +406,10 @@ def plan_show(fleet: FleetConfig, formations: list[Formation | PlacedFormation],
         current = lifted
     landing = limits.model_copy(update={"max_speed_down": min(limits.max_speed_down, LAND_DESCENT_M_S)})
     move = wait_for_columns(
-        timeline, lambda live: layered_move(current, hover, limits, start_normal=normal, goal_normal=UP,
-                                            goal_offset=np.where(active, current[:, 2] - hover[:, 2], 0.0),
-                                            moving=active, arrive_limits=landing, keep_out=live, **common),
-        keep_out, radius, ("hold", len(placed) - 1) if placed else ("wait", None), then=ground)
+        timeline, lambda s, live: layered_move(s, hover, limits, start_normal=normal, goal_normal=UP,
+                                               goal_offset=np.where(active, s[:, 2] - hover[:, 2], 0.0),
+                                               moving=active, arrive_limits=landing, keep_out=live, **common),
+        current, keep_out, limits, ("hold", len(placed) - 1) if placed else ("wait", None), then=ground)
     timeline.add_move(("leave", "return", "descend"), move, None)
     timeline.add("land", line_moves(hover, ground, landing, dt))
     layers.append(move.layers.tolist())
