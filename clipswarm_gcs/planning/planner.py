@@ -293,7 +293,8 @@ def wait_for_columns(timeline: Timeline, build: Callable[[np.ndarray, np.ndarray
     without them, the fleet first holds until those columns are down (a phase named and numbered as
     `wait` gives), and the move is made again round the columns left: better a show that holds a
     while than one that lands everyone. A vehicle that holds inside a column (it flew below the lost
-    one) first moves out of it, level (`out_of_columns`)."""
+    one) first moves out of it, level (`out_of_columns`); where that would take it too near another,
+    the move is left as it is to the safety check."""
     columns = np.zeros((0, 3)) if keep_out is None else np.asarray(keep_out, float).reshape(-1, 3)
     ends = column_ends(columns)
     radius = limits.checked_separation + MARGIN
@@ -313,6 +314,8 @@ def wait_for_columns(timeline: Timeline, build: Callable[[np.ndarray, np.ndarray
             entered[:] = True  # the layers round the columns cost the separation: wait for all of them
         out = out_of_columns(start, columns[live], radius + MARGIN)
         if not np.array_equal(out, start):
+            if len(cruise_conflicts(start, out, radius)):
+                return move  # moving out of the column would take it too near another: no wait
             timeline.add(wait[0], line_moves(start, out, limits, timeline.dt), wait[1])
             start = out
         until = float(ends[live][entered].max())
