@@ -15,7 +15,7 @@ from clipswarm_gcs.formation.layout import formation_outline, largest_dark_stret
 from clipswarm_gcs.formation.shapes import SHAPES, perimeter_points, place
 from clipswarm_gcs.formation.types import CANVAS, Formation
 from clipswarm_gcs.planning.geometry import place_formation
-from clipswarm_gcs.planning.planner import column_crossings, plan_show
+from clipswarm_gcs.planning.planner import column_crossings, cruise_conflicts, out_of_columns, plan_show
 from clipswarm_gcs.planning.reform import reform, reform_on_ground, remaining
 from clipswarm_gcs.planning.safety import check, column_ends, footprint, in_keep_out, on_footprint
 from clipswarm_gcs.planning.types import Phase
@@ -239,6 +239,19 @@ def test_a_lost_vehicle_s_column_stands_until_it_must_be_down_then_its_footprint
     assert on_footprint(np.array([[footprint(limits) - 0.1, 0, 0], [footprint(limits) + 0.1, 0, 0],
                                   [0, 0, footprint(limits) + 0.1]]), lost, limits)[0][:, 0].tolist() == \
         [True, False, False]
+
+
+def test_a_vehicle_moves_out_of_a_column_clear_of_the_others_or_not_at_all():
+    column = np.array([[0.0, 0.0, 20.0]])
+    points = np.array([[3.0, 0.0, 10.0], [9.0, 0.0, 10.0], [0.0, -30.0, 10.0]])  # 0 inside; 1 on its way out
+    out = out_of_columns(points, column, 5.0, 4.0)
+    assert np.allclose(out[1:], points[1:]) and out[0, 2] == 10.0
+    assert np.linalg.norm(out[0, :2]) == pytest.approx(5.0) and np.linalg.norm(out[0] - points[1]) >= 4.0
+    assert not len(cruise_conflicts(points, out, 4.0))
+    assert np.allclose(out_of_columns(points[[0, 2]], column, 5.0, 4.0)[0], [5.0, 0.0, 10.0])  # straight out
+    around = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    ringed = np.vstack([[1.0, 0.0, 10.0], np.column_stack([7 * np.cos(around), 7 * np.sin(around), np.full(12, 10.0)])])
+    assert out_of_columns(ringed, column, 5.0, 4.0) is None  # neighbours all round: no way out
 
 
 def test_column_crossings_are_exact():

@@ -268,18 +268,35 @@ def columns_entered(move: Move, columns: np.ndarray, radius: float, then: np.nda
     return entered
 
 
-def out_of_columns(points: np.ndarray, columns: np.ndarray, radius: float) -> np.ndarray:
+def out_of_columns(points: np.ndarray, columns: np.ndarray, radius: float, min_sep: float) -> np.ndarray | None:
     """`points` (n, 3), those inside a keep-out column (`safety.in_keep_out`) moved straight out of it,
-    level, away from the lost vehicle, to `radius` from it."""
-    across = points[:, None, :2] - columns[None, :, :2]  # (n, D, 2)
-    distance = np.linalg.norm(across, axis=-1)
-    below = points[:, None, 2] <= columns[None, :, 2] + radius
-    inside = (distance < radius) & below
+    level, to `radius` from the lost vehicle: straight away from it, or else to the nearest of 16 points
+    round it, the first from which the moves keep `min_sep` from every other vehicle (exact: straight synchronised moves, `cruise_conflicts`);
+    None if one has none."""
     out = points.copy()
-    for i, d in zip(*np.nonzero(inside)):
-        away = across[i, d] / distance[i, d] if distance[i, d] > 0 else np.array([1.0, 0.0])
-        out[i, :2] = columns[d, :2] + radius * away
+    angles = np.linspace(0.0, 2 * np.pi, 16, endpoint=False)
+    ring = radius * np.column_stack([np.cos(angles), np.sin(angles)])
+    for v in np.flatnonzero(_inside(points, columns, radius)):
+        d = int(np.argmin(np.linalg.norm(points[v, :2] - columns[:, :2], axis=1)))
+        away = points[v, :2] - columns[d, :2]
+        straight = columns[d, :2] + radius * away / max(float(np.linalg.norm(away)), 1e-9)
+        spots = np.vstack([straight, columns[d, :2] + ring])
+        for spot in spots[np.argsort(np.linalg.norm(spots - points[v, :2], axis=1), kind="stable")]:
+            trial = out.copy()
+            trial[v, :2] = spot
+            if not _inside(trial[v:v + 1], columns, radius).any() and \
+                    not (cruise_conflicts(points, trial, min_sep) == v).any():
+                out = trial
+                break
+        else:
+            return None
     return out
+
+
+def _inside(points: np.ndarray, columns: np.ndarray, radius: float) -> np.ndarray:
+    """(n,) points within `radius` of a column's axis, at most `radius` above its lost vehicle."""
+    across = np.linalg.norm(points[:, None, :2] - columns[None, :, :2], axis=-1)
+    return ((across < radius) & (points[:, None, 2] <= columns[None, :, 2] + radius)).any(axis=1)
 
 
 def wait_for_columns(timeline: Timeline, build: Callable[[np.ndarray, np.ndarray], Move], start: np.ndarray,
@@ -293,8 +310,8 @@ def wait_for_columns(timeline: Timeline, build: Callable[[np.ndarray, np.ndarray
     without them, the fleet first holds until those columns are down (a phase named and numbered as
     `wait` gives), and the move is made again round the columns left: better a show that holds a
     while than one that lands everyone. A vehicle that holds inside a column (it flew below the lost
-    one) first moves out of it, level (`out_of_columns`); where that would take it too near another,
-    the move is left as it is to the safety check."""
+    one) first moves out of it, level (`out_of_columns`); where none keeps clear of the others, the
+    move is left as it is to the safety check."""
     columns = np.zeros((0, 3)) if keep_out is None else np.asarray(keep_out, float).reshape(-1, 3)
     ends = column_ends(columns)
     radius = limits.checked_separation + MARGIN
@@ -312,10 +329,10 @@ def wait_for_columns(timeline: Timeline, build: Callable[[np.ndarray, np.ndarray
             if not too_close(move) or too_close(build(start, columns[:0])):
                 return move
             entered[:] = True  # the layers round the columns cost the separation: wait for all of them
-        out = out_of_columns(start, columns[live], radius + MARGIN)
+        out = out_of_columns(start, columns[live], radius + MARGIN, radius)
+        if out is None:
+            return move  # no way out of the column that keeps clear of the others: no wait
         if not np.array_equal(out, start):
-            if len(cruise_conflicts(start, out, radius)):
-                return move  # moving out of the column would take it too near another: no wait
             timeline.add(wait[0], line_moves(start, out, limits, timeline.dt), wait[1])
             start = out
         until = float(ends[live][entered].max())
