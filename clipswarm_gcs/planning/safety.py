@@ -56,7 +56,8 @@ LOST_FAILSAFE_S = 6.0
 """Seconds a lost vehicle may still hold where it was before it starts down: PX4 takes setpoints older
 than COM_OF_LOSS_T (1 s) as a loss, then holds COM_FAIL_ACT_T (5 s) before its land failsafe acts
 (defaults; the link was lost before the ground station gave up on it, so counted from the re-plan
-this is on the safe side)."""
+this is on the safe side). It needs COM_OBL_RC_ACT set to land: PX4's default, position mode,
+hovers on until the battery fails."""
 LOST_DESCENT_M_S = 0.7
 """Slowest descent (m/s) of a lost vehicle that lands: PX4's MPC_LAND_SPEED default, what its landing
 slows to near the ground (it comes down at MPC_Z_V_AUTO_DN, 1 m/s, higher up)."""
