@@ -202,6 +202,8 @@ def with_search(command: Command) -> Command:
 # --- the flight ----------------------------------------------------------------------------------
 
 def _policy(flag: str, value: str) -> Policy:
+    if value == "default":
+        raise UserError(f"{flag} default is now called {Policy.STOP.value}; the default is {Policy.REFORM.value}")
     try:
         return Policy(value)
     except ValueError:
@@ -234,8 +236,8 @@ FLIGHT = OptionGroup(
     sources=(FlightOptions,),
     flags=(
         Flag("policy", "What the fleet does on Ctrl-C, a lost link, a vehicle off its track or a refused command: "
-                       "default (the faulty vehicle lands, the others hold, then land), hold-all, land-all, "
-                       "return-all, reform (the faulty vehicle lands, the others fly the show re-drawn for them).",
+                       "reform (the faulty vehicle lands, the others fly the show re-drawn for them), stop (the faulty "
+                       "vehicle lands, the others hold, then land), hold-all, land-all, return-all.",
              check=_policy),
         Flag("rate_hz", "Setpoints per second to every vehicle (PX4 needs more than 2).", word="rate", check=_rate),
         Flag("max_deviation_m", "Metres off its setpoint that make a vehicle faulty.", word="max-deviation",

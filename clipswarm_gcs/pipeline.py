@@ -205,7 +205,8 @@ async def fly_fleet(config: FleetConfig, feed: FlightFeed, options: FlightOption
                 await fm.connect()
                 checks = await fm.preflight()
                 failed = [c for c in checks if not c.ok]
-                reforming = show is not None and options.policy is Policy.REFORM
+                reforming = (show is not None and options.policy is Policy.REFORM
+                             and not any(c.misconfigured for c in failed))
                 if failed and not (reforming and len(checks) - len(failed) >= config.show.min_vehicles):
                     await fm.refuse_preflight(checks)
                     console.print(preflight_table(checks))

@@ -4,7 +4,7 @@ The fleet (`fleet/reform.py`) asks for the rest of a show for the vehicles left;
 (`planning/reform.py`) re-draws the formations and plans from where they are. This keeps the
 state between the two: the plan flown now, and which of the show's formations it still flies,
 so that a second drop-out re-forms the re-formed show. A re-flown record has no formations to
-re-draw, so it has no `ShowReform` and flies under the default policy.
+re-draw, so it has no `ShowReform` and flies under the `stop` policy.
 """
 
 from __future__ import annotations

@@ -61,7 +61,7 @@ def test_each_flag_defaults_to_its_field(group: OptionGroup, commands: tuple[str
         wanted = defaults[flag.field]
         for command in commands:
             assert flags_of(command)[flag.flag].default == getattr(wanted, "value", wanted), (command, flag.flag)
-    assert flags_of("fly")["--policy"].default == Policy.DEFAULT.value and flags_of("fly")["--rate"].default == 20.0
+    assert flags_of("fly")["--policy"].default == Policy.REFORM.value and flags_of("fly")["--rate"].default == 20.0
 
 
 @pytest.fixture

@@ -34,7 +34,7 @@ def test_a_lost_vehicle_lands_where_it_is_and_the_others_get_their_own_failsafes
                          params={**FAST_PX4, "COM_FAIL_ACT_T": 1.0, **OWN[v["sysid"]]}) for v in vehicles]
     missions = tmp_path / "missions"
     args = ["fly", "a diamond", "--fleet", str(fleet), "--formation", str(diamond_file(tmp_path / "d3.json", 3)),
-            "--missions", str(missions), "--no-live"]
+            "--missions", str(missions), "--no-live", "--policy", "stop"]
     with FakeFleet(specs, origin=ORIGIN_POINT) as fake:
         three = fake.vehicle(3)
         lost_at: list[tuple[float, ...]] = []

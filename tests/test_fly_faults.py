@@ -36,7 +36,7 @@ def fly(tmp_path, formation, faults, *extra):
     fleet = write_fleet(tmp_path / "fleet.yaml", 5, faults=faults)
     missions = tmp_path / "missions"
     result = run_cli("fly", "a diamond", "--fleet", str(fleet), "--formation", str(formation),
-                     "--missions", str(missions), "--no-live", *extra)
+                     "--missions", str(missions), "--no-live", "--policy", "stop", *extra)
     return result, only_record(missions)
 
 
@@ -57,7 +57,7 @@ def test_link_lost_mid_flight(tmp_path, formation):
     fleet = write_fleet(tmp_path / "fleet.yaml", 5, sitl=False)
     missions = tmp_path / "missions"
     args = ["fly", "a diamond", "--fleet", str(fleet), "--formation", str(formation), "--missions", str(missions),
-            "--no-live"]
+            "--no-live", "--policy", "stop"]
     with FakeFleet(fake_vehicles(fleet), origin=ORIGIN_POINT) as fake:
         def lose_link(_):
             three = fake.vehicle(3)
@@ -138,7 +138,7 @@ def test_ctrl_c_mid_flight_holds_then_lands_everyone(tmp_path, formation):
     fleet = write_fleet(tmp_path / "fleet.yaml", 5, hold=6.0)
     missions = tmp_path / "missions"
     args = ["fly", "a diamond", "--fleet", str(fleet), "--formation", str(formation), "--missions", str(missions),
-            "--no-live"]
+            "--no-live", "--policy", "stop"]
     result = run_cli_at_phase(args, missions, "hold", lambda proc: proc.send_signal(signal.SIGINT))
     assert result.returncode == 130, result.stderr[-3000:]
     rec = only_record(missions)
@@ -164,7 +164,7 @@ def test_a_system_not_in_the_fleet_file_is_never_commanded(tmp_path, formation):
     missions = tmp_path / "missions"
     with FakeFleet(specs, origin=ORIGIN_POINT) as fake:
         result = run_cli("fly", "a diamond", "--fleet", str(fleet), "--formation",
-                         str(diamond_file(tmp_path / "d3.json", 3)), "--missions", str(missions), "--no-live")
+                         str(diamond_file(tmp_path / "d3.json", 3)), "--missions", str(missions), "--no-live", "--policy", "stop")
         stranger = fake.vehicle(7)
         listed = [fake.vehicle(s) for s in (1, 2, 3)]
         assert stranger.counters.setpoints == 0 and not stranger.commander.armed
@@ -183,7 +183,7 @@ def test_vehicle_off_its_trajectory_lands_the_others_hold_then_land(tmp_path, fo
     missions = tmp_path / "missions"
     with FakeFleet(specs, origin=ORIGIN_POINT):
         result = run_cli("fly", "a diamond", "--fleet", str(fleet), "--formation", str(formation),
-                         "--missions", str(missions), "--no-live", "--max-deviation", "1.5")
+                         "--missions", str(missions), "--no-live", "--policy", "stop", "--max-deviation", "1.5")
     assert result.returncode == 3, result.stderr[-3000:]
     rec = only_record(missions)
     (fault,) = [e for e in rec.events_of("fault")]
@@ -203,7 +203,7 @@ def test_two_vehicles_too_close_both_hold_then_everyone_lands(tmp_path):
     fleet = write_fleet(tmp_path / "fleet.yaml", 3, faults={1: {"setpoint_offset_m": [0.0, 3.5, 0.0]}})
     missions = tmp_path / "missions"
     result = run_cli("fly", "a row", "--fleet", str(fleet), "--formation", str(row.save(tmp_path / "row.json")),
-                     "--missions", str(missions), "--no-live", "--max-deviation", "5")
+                     "--missions", str(missions), "--no-live", "--policy", "stop", "--max-deviation", "5")
     assert result.returncode == 3, result.stderr[-3000:]
     rec = only_record(missions)
     faults = rec.events_of("fault")  # the first starts the policy; the upper one may come down beside the lower

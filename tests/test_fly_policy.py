@@ -15,7 +15,7 @@ def decide(policy, event, airborne=ALL, armed=ALL, reachable=ALL, show=ALL):
 
 
 def test_default_faulty_lands_others_hold_then_land():
-    r = decide(Policy.DEFAULT, FaultEvent(Fault.OFF_TRACK, 2, "3.4 m"))
+    r = decide(Policy.STOP, FaultEvent(Fault.OFF_TRACK, 2, "3.4 m"))
     assert r.now == {1: Action.HOLD, 2: Action.LAND, 3: Action.HOLD, 4: Action.HOLD}
     assert r.then == {1: Action.LAND, 3: Action.LAND, 4: Action.LAND}
     assert "off_track (vehicle 2): 3.4 m" == r.reason
@@ -23,13 +23,13 @@ def test_default_faulty_lands_others_hold_then_land():
 
 
 def test_lost_vehicle_gets_nothing_it_cannot_receive():
-    r = decide(Policy.DEFAULT, FaultEvent(Fault.LINK_LOST, 3), reachable=ALL - {3})
+    r = decide(Policy.STOP, FaultEvent(Fault.LINK_LOST, 3), reachable=ALL - {3})
     assert r.now[3] is Action.NONE and 3 not in r.then
     assert r.now[1] is Action.HOLD and r.then[1] is Action.LAND
 
 
 def test_interrupt_has_no_faulty_vehicle_everyone_holds_then_lands():
-    r = decide(Policy.DEFAULT, FaultEvent(Fault.INTERRUPT, None, "SIGINT"))
+    r = decide(Policy.STOP, FaultEvent(Fault.INTERRUPT, None, "SIGINT"))
     assert set(r.now.values()) == {Action.HOLD} and set(r.then.values()) == {Action.LAND}
 
 
@@ -45,7 +45,7 @@ def test_fleet_wide_policies_treat_the_faulty_one_like_the_rest(policy, now, the
 
 
 def test_on_the_ground_nothing_takes_off_armed_ones_disarm():
-    r = decide(Policy.DEFAULT, FaultEvent(Fault.ARM_REFUSED, 4), airborne=set(), armed={1, 2})
+    r = decide(Policy.STOP, FaultEvent(Fault.ARM_REFUSED, 4), airborne=set(), armed={1, 2})
     assert r.now == {1: Action.DISARM, 2: Action.DISARM, 3: Action.NONE, 4: Action.NONE}
     assert r.then == {}
 
@@ -57,7 +57,7 @@ def test_preflight_failure_before_arming_does_nothing():
 
 
 def test_vehicles_still_on_the_ground_stay_there_while_others_fly():
-    r = decide(Policy.DEFAULT, FaultEvent(Fault.TAKEOFF_FAILED, 1), airborne={2, 3}, armed={1, 2, 3})
+    r = decide(Policy.STOP, FaultEvent(Fault.TAKEOFF_FAILED, 1), airborne={2, 3}, armed={1, 2, 3})
     assert r.now == {1: Action.DISARM, 2: Action.HOLD, 3: Action.HOLD, 4: Action.NONE}
     assert r.then == {2: Action.LAND, 3: Action.LAND}
 

@@ -324,8 +324,8 @@ class FleetManager:
         if missing:
             raise UserError(f"the plan flies vehicles {missing} that are not connected; re-plan for this fleet")
         if self.options.policy is Policy.REFORM and reformer is None:
-            self.options = replace(self.options, policy=Policy.DEFAULT)
-            self.feed.message("this flight has no formations to re-draw (a re-flown record): the default policy "
+            self.options = replace(self.options, policy=Policy.STOP)
+            self.feed.message("this flight has no formations to re-draw (a re-flown record): the stop policy "
                               "answers its faults", "yellow")
         self._flying = [self.vehicles[s] for s in path.sysids]  # the others stay on the ground, unarmed
         self._flight.flying = set(path.sysids)

@@ -12,7 +12,7 @@ class FlightOptions:
     """How the manager flies; every number here is a command-line option of `fly`."""
 
     rate_hz: float = 20.0
-    policy: Policy = Policy.DEFAULT
+    policy: Policy = Policy.REFORM
     connect_timeout_s: float = 15.0
     preflight_timeout_s: float = 15.0
     min_battery_pct: float = 30.0

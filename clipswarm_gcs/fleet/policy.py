@@ -5,7 +5,7 @@ a refused command, a failed preflight) goes in; per-vehicle actions come out, in
 steps: `now`, and `then` once the faulty vehicles are down (or out of reach) or the
 hold time is up. Under `reform`, `then` is REFORM for the vehicles still in the show:
 the manager re-plans the show for them and flies on at once (or lands them, as the
-default policy does, if that plan cannot be made or checked).
+`stop` policy does, if that plan cannot be made or checked).
 Keeping the decision apart from MAVSDK makes every policy testable without flying.
 """
 
@@ -18,11 +18,11 @@ from enum import Enum
 class Policy(str, Enum):
     """The fleet policy named on the command line (`--policy`)."""
 
-    DEFAULT = "default"  # the faulty vehicle lands, the others hold, then land
+    STOP = "stop"  # the faulty vehicle lands, the others hold, then land: the show stops
     HOLD_ALL = "hold-all"  # everyone holds for the hold time, then lands
     LAND_ALL = "land-all"  # everyone lands where it is
     RETURN_ALL = "return-all"  # everyone returns to its launch point and lands
-    REFORM = "reform"  # the faulty vehicle lands, the others re-form the show without it and fly on
+    REFORM = "reform"  # (the default) the faulty vehicle lands, the others re-form the show without it, fly on
 
 
 class Fault(str, Enum):
@@ -127,7 +127,7 @@ def respond(
     faulty ones, a pair too (the manager lands the lower one first), DISARM for a faulty one
     armed on the ground, and REFORM for the rest of the show, in the air or on the ground;
     vehicles out of the show (dropped before, still landing) are left to it. Any other fault
-    gets the default policy's answer.
+    gets the `stop` policy's answer.
     """
     faulty = event.vehicles
     show = set(vehicles) if show is None else show
@@ -135,7 +135,7 @@ def respond(
         return _drop_out(faulty, vehicles=vehicles, airborne=airborne, armed=armed, reachable=reachable,
                          show=show, reason=event.describe())
     if policy is Policy.REFORM:
-        policy = Policy.DEFAULT
+        policy = Policy.STOP
     pair = faulty if event.fault is Fault.TOO_CLOSE else set()
     now: dict[int, Action] = {}
     then: dict[int, Action] = {}

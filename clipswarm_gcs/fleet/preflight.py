@@ -28,6 +28,9 @@ class PreflightCheck:
     problems: list[str] = field(default_factory=list)
     battery_pct: float | None = None
     home_offset_m: float | None = None
+    misconfigured: bool = False
+    """A problem of the fleet's setup, not of the vehicle (two autopilots answering as its sysid): the show
+    does not go on without it, whatever the policy, since what is sent to it reaches a stranger too."""
 
     @property
     def ok(self) -> bool:
@@ -75,6 +78,7 @@ def check_vehicle(s: VehicleState, config: FleetConfig, options: FlightOptions, 
         c.problems.append("no position yet")
     elif s.identity.duplicate is not None:
         c.problems.append(s.identity.duplicate.describe(s.sysid))
+        c.misconfigured = True
     elif not s.identity.settled:
         c.problems.append("not heard long enough to know it is the only autopilot with its sysid")
     if s.armed:
