@@ -72,3 +72,18 @@ def test_the_feed_reaches_the_frame_phase_messages_plan_and_light(setup):
     assert [m[1] for m in frame["messages"]] == [f"fault: {i}" for i in range(3, MESSAGES_KEPT + 3)]
     feed.setpoints([11.0] * 3, plan.sysids, [np.nan] * 3, [[0, 0, 0]] * 3, [[0, 0, 0]] * 3, [[0, 0, 0]] * 3)
     assert view.frame()["light"] == NEUTRAL.hex  # off the plan (landing): neutral
+
+
+def test_a_re_formed_show_is_drawn_and_the_vehicle_that_dropped_out_stays_in_view(setup):
+    config, plan, states, view, fleet = setup
+    feed = FlightFeed(fleet.clock, [view])
+    feed.plan(plan.to_dict())
+    for s in states:
+        s.ned = (0.0, 0.0, -5.0)
+    smaller = plan_show(config.model_copy(update={"vehicles": config.vehicles[:2]}),
+                        [Formation(positions=np.array([(10.0, 50.0), (90.0, 50.0)]), prompt="a line", score=1.0)])
+    version = view.scene()[0]
+    feed.replan(smaller.to_dict())
+    scene = view.scene()
+    assert scene[0] == version + 1 and len(scene[1]["formations"][0]["targets"]) == 2
+    assert [v["sysid"] for v in view.frame()["vehicles"]] == config.sysids  # the dropped one too
