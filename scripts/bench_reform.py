@@ -12,13 +12,19 @@ stage, the total, and whether the new plan passed its check.
 ten losses (five pairs, mid-transit and mid-hold) in four layouts (horizontal or upright shapes,
 away from or over the launch area), the fleet held still or flying on.
 
+`--records DIR ...` counts the same for shows flown on PX4 SITL (a folder with the record, its fleet
+file and formation, as tests/data/px4-sitl/ holds them): every third vehicle lost at 30 % and 70 %
+of each transit, approach, hold and return, the others held where the plan had them.
+
     .venv/bin/python scripts/bench_reform.py [--sizes 12 50 100 200] [--repeat 3] [--sweep]
+    .venv/bin/python scripts/bench_reform.py --records tests/data/px4-sitl/diamond-5-ff tests/data/px4-sitl/diamond-12-ff
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 from rich.console import Console
@@ -28,6 +34,8 @@ from scipy.spatial import cKDTree
 from clipswarm_gcs.fleet_file import FleetConfig
 from clipswarm_gcs.formation.shapes import SHAPES, perimeter_points, place
 from clipswarm_gcs.formation.types import CANVAS, Formation
+from clipswarm_gcs.mission.record import MissionRecord
+from clipswarm_gcs.pipeline import load_fleet
 from clipswarm_gcs.planning.planner import plan_show
 from clipswarm_gcs.planning.reform import Reform, reform
 from clipswarm_gcs.planning.types import Plan
@@ -89,14 +97,38 @@ def sweep() -> Table:
     return table
 
 
+def recorded(folders: list[Path]) -> Table:
+    """How often a show flown on PX4 SITL re-forms after one loss: every third vehicle at 30 % and 70 % of each
+    transit, approach, hold and return, the others held still on the plan."""
+    table = Table(title="re-formed recorded shows that pass their check")
+    for col in ("show", "vehicles", "passes", "first refusal"):
+        table.add_column(col, justify="right")
+    for folder in folders:
+        plan = Plan.from_dict(MissionRecord.load(folder).plan or {})
+        fleet, shapes = load_fleet(folder / "fleet.yaml"), [Formation.load(folder / "formation.json")]
+        results = []
+        for phase in (p for p in plan.phases if p.name in ("transit", "approach", "hold", "return")):
+            for t in (phase.t_start + f * (phase.t_end - phase.t_start) for f in (0.3, 0.7)):
+                pos, _ = plan.state_at(t)
+                for lost in range(0, len(plan.sysids), 3):
+                    keep = [i for i in range(len(plan.sysids)) if i != lost]
+                    results.append(reform(plan, shapes, t, [plan.sysids[i] for i in keep], pos[keep],
+                                          np.zeros_like(pos[keep]), {plan.sysids[lost]: pos[lost]}, fleet))
+        refused = next((r.reason for r in results if not r.ok), "-")
+        table.add_row(folder.name, str(len(plan.sysids)), f"{sum(r.ok for r in results)} of {len(results)}",
+                      refused[:90])
+    return table
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[12, 50, 100, 200])
     parser.add_argument("--repeat", type=int, default=3, help="runs per case; the fastest is reported")
     parser.add_argument("--sweep", action="store_true", help="instead: how often a 12-vehicle re-form passes")
+    parser.add_argument("--records", type=Path, nargs="+", help="instead: how often these PX4 SITL shows re-form")
     args = parser.parse_args()
-    if args.sweep:
-        Console(width=160).print(sweep())
+    if args.sweep or args.records:
+        Console(width=160).print(sweep() if args.sweep else recorded(args.records))
         return
 
     table = Table(title="re-forming benchmark (seconds)")
