@@ -10,7 +10,6 @@ machine's load).
 from __future__ import annotations
 
 import signal
-from pathlib import Path
 
 import numpy as np
 import pytest
