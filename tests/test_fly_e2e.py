@@ -17,6 +17,9 @@ from clipswarm_gcs.planning.types import Plan
 SEARCH = ["--budget", "120"]
 SHOW_SIZE = 10.0  # metres; the search keeps its points far enough apart (2 m + 2 x 1 m tracking) for this size
 
+TOUCHDOWN_M = 1.2
+"""Farthest a wandering fake may touch down from home: PX4 SITL's true touchdowns were 0.20-0.95 m off, and
+the fake's wander drifted one 0.98 m in a loaded run of the suite."""
 one_flight = pytest.mark.xdist_group("fly_e2e")
 """The tests of the one flight below stay on one test worker, so that it flies once."""
 
@@ -52,10 +55,12 @@ def test_flies_the_diamond_and_lands_everyone(flown):
         assert last_value(rec, "landed", sid) == "ON_GROUND"
     assert rec.end["summary"]["landed"] == [1, 2, 3, 4, 5] and rec.end["summary"]["unaccounted"] == []
     assert min_separation_flown(rec) > 1.5  # the plan keeps 2 m; tracking errors eat a little of it
-    # PX4 lands each one from a settled low hover over its home, and it touches down there
+    # each one settles on a low hover over its home and is flown down from there; it touches down near home
+    # (the fake's wander, like PX4 SITL's hover, carries one up to about 1 m off on the way down now and then)
     assert {e["sysid"] for e in rec.events_of("settled") if e["detail"]["settled"]} == {1, 2, 3, 4, 5}
     landed_at = touchdowns(rec)
-    assert sorted(landed_at) == [1, 2, 3, 4, 5] and max(landed_at.values()) < 0.5, landed_at
+    assert sorted(landed_at) == [1, 2, 3, 4, 5] and max(landed_at.values()) < TOUCHDOWN_M, landed_at
+    assert sorted(landed_at.values())[2] < 0.5, landed_at  # most of them within half a metre
     assert "bundled:shape-clip" in result.stderr
     assert (rec.path.parent / "plan.json").is_file() and (rec.path.parent / "skybrush.zip").is_file()
 
@@ -184,4 +189,4 @@ def test_vehicles_that_wander_as_px4_sitl_does_still_fly_the_show_apart_and_land
     assert max(e.max_m for e in errors) < 2.0
     assert min_separation_flown(rec) > 2.0  # MIN_SEPARATION: the planned 4 m leave room for the wander
     landed_at = touchdowns(rec)
-    assert sorted(landed_at) == [1, 2, 3, 4, 5] and max(landed_at.values()) < 0.5, landed_at  # flown down over home
+    assert sorted(landed_at) == [1, 2, 3, 4, 5] and max(landed_at.values()) < TOUCHDOWN_M, landed_at  # down over home
