@@ -266,6 +266,15 @@ class FleetConfig(_Model):
                 out[i] = (h.east, h.north, h.up or 0.0)
         return out
 
+    def at_homes(self, homes: Mapping[int, np.ndarray], sysids: Sequence[int] | None = None) -> "FleetConfig":
+        """The fleet file with each vehicle's home at `homes[sysid]` (show frame: where it really booted), of
+        `sysids` alone (in that order) if given."""
+        by_sysid = {v.sysid: v for v in self.vehicles}
+        vehicles = [by_sysid[s].model_copy(update={"home": Home(east=float(homes[s][0]), north=float(homes[s][1]),
+                                                                up=float(homes[s][2]))})
+                    for s in (self.sysids if sysids is None else sysids)]
+        return self.model_copy(update={"vehicles": vehicles})
+
     def homes_geodetic(self) -> np.ndarray:
         """(N, 3) homes as (lat, lon, alt AMSL), e.g. for PX4_HOME_LAT/LON/ALT of SITL instances."""
         if self.show.origin is None:

@@ -23,7 +23,7 @@ from rich.console import Console
 from rich.table import Table
 
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.fleet_file import FleetConfig, Home, fleet_document
+from clipswarm_gcs.fleet_file import FleetConfig, fleet_document
 from clipswarm_gcs.fleet.display import FleetDisplay
 from clipswarm_gcs.fleet.events import FlightFeed, FlightSink
 from clipswarm_gcs.fleet.manager import FleetManager, FlightInterrupted, FlightOptions, FlightReport, check_flyable
@@ -87,11 +87,7 @@ def read_fleet(path: Path | None) -> tuple[FleetConfig, str]:
 
 def at_real_homes(config: FleetConfig, start: StartState) -> FleetConfig:
     """The fleet file with each vehicle's home moved to where it really booted (its NED origin)."""
-    origin_of = dict(zip(start.sysids, start.origins))
-    vehicles = [v.model_copy(update={"home": Home(east=float(origin_of[v.sysid][0]), north=float(origin_of[v.sysid][1]),
-                                                  up=float(origin_of[v.sysid][2]))})
-                for v in config.vehicles]
-    return config.model_copy(update={"vehicles": vehicles})
+    return config.at_homes(dict(zip(start.sysids, start.origins)))
 
 
 def plan_for(config: FleetConfig, formations: Sequence[Formation], start: StartState | None = None) -> Plan:

@@ -106,9 +106,9 @@ class Radio:
         self.state = VehicleState(sysid, f"v{sysid}")
         self.sent: tuple | None = None
 
-    def send_setpoint(self, ned, vel, acc, yaw_deg) -> None:
+    def send_setpoint(self, ned, vel, acc, yaw_deg, meant=None) -> None:
         self.sent = (list(ned), list(vel), list(acc))
-        self.state.setpoint = ned  # as Vehicle.send_setpoint does
+        self.state.setpoint = ned if meant is None else meant  # as Vehicle.send_setpoint does
 
 
 def streaming(path, lead_s: float):

@@ -419,10 +419,14 @@ class FleetManager:
             self._phase, self._phase_told = name, now
             self.feed.phase(name, self._progress)
 
+    def _in_show(self) -> list[Vehicle]:
+        """The vehicles still flying the show, in the plan's order."""
+        show = self._flight.in_show()
+        return [v for v in self._flying if v.sysid in show]
+
     def _to_do(self, step: str) -> list[Vehicle]:
         """The vehicles in the show that have not done `step` yet."""
-        show = self._flight.in_show()
-        return [v for v in self._flying if v.sysid in show and v.sysid not in self._sent[step]]
+        return [v for v in self._in_show() if v.sysid not in self._sent[step]]
 
     async def _arm_all(self) -> None:
         vs = self._to_do("arm")
@@ -449,8 +453,7 @@ class FleetManager:
         wait for every vehicle of the show to be up there."""
         assert self._path is not None
         altitudes = dict(zip(self._path.sysids, map(float, self._path.takeoff_altitudes)))
-        show = self._flight.in_show()
-        vs = [v for v in self._flying if v.sysid in show]
+        vs = self._in_show()
         tol = self.options.takeoff_tolerance_m
 
         def up(v: Vehicle) -> bool:
@@ -531,8 +534,7 @@ class FleetManager:
         last hover, hand it to PX4's Land there; then disarm them."""
         assert self._stream is not None
         stream = self._stream
-        show = self._flight.in_show()
-        vs = [v for v in self._flying if v.sysid in show]
+        vs = self._in_show()
 
         async def land(ready: list[int]) -> None:
             for sid in ready:
@@ -565,9 +567,9 @@ class FleetManager:
         for sid in event.vehicles:
             self._flight.dropped[sid] = event.describe()
         left = sorted(self._flight.in_show())
-        names = ", ".join(self.vehicles[s].state.name for s in sorted(event.vehicles))
         self.feed.event("dropped", sysids=sorted(event.vehicles), reason=event.describe(), plan_t=round(t, 3),
                         left=left)
+        names = ", ".join(self.vehicles[s].state.name for s in sorted(event.vehicles))
         self.feed.message(f"{names} out of the show; {len(left)} vehicles go on", "bold yellow")
         await self._responses.drop(response, event.vehicles, t)
         for sid in event.vehicles:
@@ -586,14 +588,13 @@ class FleetManager:
         A re-plan that cannot be made or fails its check is a fleet fault: the policy lands everyone."""
         assert self._stream is not None and self._responses is not None
         t = self._stream.plan_clock(self.clock())[0]
-        flying = [v for v in self._flying if v.sysid in self._flight.in_show()]
+        flying = self._in_show()
         dropped = {s: p for s in self._flight.dropped
                    if not self.vehicles[s].state.on_ground and (p := self._show_position(self.vehicles[s])) is not None}
         positions = np.array([self._show_position(v) for v in flying], float).reshape(-1, 3)
         self._set_phase("re-forming")
         started = self.clock()
-        result = await asyncio.to_thread(reformer, ReformRequest(t, [v.sysid for v in flying], positions, dropped,
-                                                                 airborne=True))
+        result = await asyncio.to_thread(reformer, ReformRequest(t, [v.sysid for v in flying], positions, dropped))
         seconds = round(self.clock() - started, 3)
         if result.path is None or result.plan is None:
             self._faults.report(FaultEvent(Fault.REFORM_FAILED, None, result.reason))

@@ -27,8 +27,6 @@ class ReformRequest:
     """(len(flying), 3) where they are held now, show frame (m); rows as `flying`."""
     dropped: dict[int, np.ndarray]
     """Every vehicle out of the show that may still be in the air: where it was last seen, show frame."""
-    airborne: bool
-    """The ones flying are in the air (else still on the ground, before take-off)."""
 
 
 @dataclass(frozen=True)

@@ -253,8 +253,7 @@ class SetpointStream:
                 meant = ned  # it is meant to sink: no tracking error to speak of once down
             else:
                 continue
-            v.send_setpoint(ned, vv, aa, 0.0)
-            v.state.setpoint = meant  # the tracking error is measured from where it is meant to be
+            v.send_setpoint(ned, vv, aa, 0.0, meant)
             times.append(self._clock())
             sids.append(sid)
             plan_ts.append(tp)

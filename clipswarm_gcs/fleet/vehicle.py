@@ -322,15 +322,18 @@ class Vehicle:
         self._sample("link", bool(connected))
 
     # --- setpoints (hot path, called by the one streaming task) ------------------------
-    def send_setpoint(self, ned: Sequence[float], vel: Sequence[float], acc: Sequence[float], yaw_deg: float) -> None:
-        """Position setpoint with velocity and acceleration feed-forward, local NED of this vehicle.
+    def send_setpoint(self, ned: Sequence[float], vel: Sequence[float], acc: Sequence[float], yaw_deg: float,
+                      meant: Sequence[float] | None = None) -> None:
+        """Position setpoint with velocity and acceleration feed-forward, local NED of this vehicle; `meant`
+        (default `ned`) is where it is meant to be, which its tracking error is measured from (a setpoint
+        sent ahead of the reference is not).
 
         Without the acceleration PX4 lags a moving setpoint by metres (see README, fidelity)."""
         self._offboard_now.set_position_velocity_acceleration_ned(
             PositionNedYaw(ned[0], ned[1], ned[2], yaw_deg),
             VelocityNedYaw(vel[0], vel[1], vel[2], yaw_deg),
             AccelerationNed(acc[0], acc[1], acc[2]))
-        self.state.setpoint = ned
+        self.state.setpoint = ned if meant is None else meant
 
     # --- commands ---------------------------------------------------------------------
     async def _command(self, name: str, call: Callable[[], Any], timeout_s: float | None = None) -> None:

@@ -56,36 +56,37 @@ class Watchdog:
 
     def check(self, now: float) -> None:
         """One look at every vehicle and every pair."""
+        show = self._flight.in_show()
         for v in self._vehicles:
             self._watch_identity(v)
-            self._watch_battery(v)
-            lost = self._watch_link(v, now)
+            self._watch_battery(v, show)
+            lost = self._watch_link(v, now, show)
             if self._flight.following_since is None or lost or v.sysid not in self._following():
                 self._off_since.pop(v.sysid, None)
             else:
                 self._watch_track(v, now)
         self._watch_separation()
 
-    def _watch_link(self, v: Vehicle, now: float) -> bool:
+    def _watch_link(self, v: Vehicle, now: float, show: set[int]) -> bool:
         s, sid = v.state, v.sysid
         lost = s.link_age(now) > self._options.link_timeout_s
         if lost and sid not in self._flight.lost:
             self._flight.lost.add(sid)
             s.status = Status.LOST
             self._feed.event("link_lost", sysid=sid, last_heard=round(s.last_heard, 3), last_ned=s.ned)
-            if sid in self._flight.in_show():  # a grounded, unarmed or dropped vehicle is no new fault
+            if sid in show:  # a grounded, unarmed or dropped vehicle is no new fault
                 self._report(FaultEvent(Fault.LINK_LOST, sid, f"silent for {s.link_age(now):.1f} s"))
         elif not lost and sid in self._flight.lost:
             self._flight.lost.discard(sid)
             self._feed.event("link_back", sysid=sid)
         return lost
 
-    def _watch_battery(self, v: Vehicle) -> None:
+    def _watch_battery(self, v: Vehicle, show: set[int]) -> None:
         """A vehicle of the show in the air below PX4's low-battery threshold is a fault, once: PX4 only warns
         there (it acts at BAT_CRIT_THR), and a show would rather bring it down than lose it later."""
         s = v.state
         if (s.battery_pct is not None and s.battery_pct < LOW_BATTERY_PCT and s.airborne
-                and v.sysid in self._flight.in_show() and v.sysid not in self._low_battery):
+                and v.sysid in show and v.sysid not in self._low_battery):
             self._low_battery.add(v.sysid)
             self._report(FaultEvent(Fault.LOW_BATTERY, v.sysid, f"battery {s.battery_pct:.0f} %, below "
                                     f"{LOW_BATTERY_PCT:g} %"))

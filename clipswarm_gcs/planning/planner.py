@@ -50,7 +50,7 @@ from clipswarm_gcs.fleet_file import FleetConfig, Limits
 from clipswarm_gcs.formation.types import Formation
 from clipswarm_gcs.planning.assign import METHODS, Method, assign
 from clipswarm_gcs.planning.geometry import UP, PlacedFormation, place_formation
-from clipswarm_gcs.planning.safety import check, column_ends
+from clipswarm_gcs.planning.safety import check, column_distance, column_ends
 from clipswarm_gcs.planning.trajectory import Motion, brake, capt_move, hold, line_moves
 from clipswarm_gcs.planning.types import Phase, Plan
 
@@ -295,8 +295,8 @@ def out_of_columns(points: np.ndarray, columns: np.ndarray, radius: float, min_s
 
 def _inside(points: np.ndarray, columns: np.ndarray, radius: float) -> np.ndarray:
     """(n,) points within `radius` of a column's axis, at most `radius` above its lost vehicle."""
-    across = np.linalg.norm(points[:, None, :2] - columns[None, :, :2], axis=-1)
-    return ((across < radius) & (points[:, None, 2] <= columns[None, :, 2] + radius)).any(axis=1)
+    below = points[:, None, 2] <= columns[None, :, 2] + radius
+    return ((column_distance(points, columns) < radius) & below).any(axis=1)
 
 
 def wait_for_columns(timeline: Timeline, build: Callable[[np.ndarray, np.ndarray], Move], start: np.ndarray,

@@ -31,7 +31,7 @@ from time import perf_counter
 import numpy as np
 
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.fleet_file import FleetConfig, Home
+from clipswarm_gcs.fleet_file import FleetConfig
 from clipswarm_gcs.formation.layout import (ON_OUTLINE, LayoutError, distance_to_outline, formation_outline,
                                             outline_unit, relaid)
 from clipswarm_gcs.formation.types import Formation
@@ -245,13 +245,10 @@ def _moved_clear(placed: PlacedFormation, columns: np.ndarray, fleet: FleetConfi
 def _fleet_of(fleet: FleetConfig, plan: Plan, sysids: Sequence[int]) -> FleetConfig:
     """The fleet file for `sysids` alone, in that order, each at its home in `plan` (where it booted)."""
     home_of = dict(zip(plan.sysids, plan.homes))
-    by_sysid = {v.sysid: v for v in fleet.vehicles}
-    unknown = [s for s in sysids if s not in home_of or s not in by_sysid]
+    unknown = [s for s in sysids if s not in home_of or s not in fleet.sysids]
     if unknown:
         raise ValueError(f"vehicles {unknown} are not in the plan and the fleet file")
-    vehicles = [by_sysid[s].model_copy(update={"home": Home(east=float(home_of[s][0]), north=float(home_of[s][1]),
-                                                            up=float(home_of[s][2]))}) for s in sysids]
-    return fleet.model_copy(update={"vehicles": vehicles})
+    return fleet.at_homes(home_of, sysids)
 
 
 def _failed(plan: Plan) -> str:

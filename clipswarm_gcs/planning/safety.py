@@ -180,12 +180,17 @@ def _separation(positions: np.ndarray, times: np.ndarray, min_sep: float):
     return closest, best, violations
 
 
+def column_distance(points: np.ndarray, columns: np.ndarray) -> np.ndarray:
+    """(..., D) horizontal distance of `points` (..., 3) from the vertical line through each of `columns` (D, 3)."""
+    return np.linalg.norm(points[..., None, :2] - np.asarray(columns, float).reshape(-1, 3)[:, :2], axis=-1)
+
+
 def in_keep_out(points: np.ndarray, columns: np.ndarray, limits: Limits) -> tuple[np.ndarray, np.ndarray]:
     """Which `points` (..., 3) lie in which keep-out column (D, 3), and their horizontal distance to it:
     two (..., D) arrays. A column stands on the ground below a lost vehicle's position, within
     `checked_separation` of it horizontally, up to `checked_separation` above it (it is coming down)."""
     columns = np.asarray(columns, float).reshape(-1, 3)
-    across = np.linalg.norm(points[..., None, :2] - columns[:, :2], axis=-1)
+    across = column_distance(points, columns)
     below = points[..., None, 2] <= columns[:, 2] + limits.checked_separation
     return (across < limits.checked_separation * (1 - REL_TOL) - 2 * RESOLUTION) & below, across
 
@@ -209,8 +214,7 @@ def footprint(limits: Limits) -> float:
 def on_footprint(points: np.ndarray, columns: np.ndarray, limits: Limits) -> tuple[np.ndarray, np.ndarray]:
     """Which `points` (..., 3) are within the ground footprint (`footprint`) of which lost vehicle
     (D, 3), once down below where it was lost, and their horizontal distance to it: two (..., D) arrays."""
-    columns = np.asarray(columns, float).reshape(-1, 3)
-    across = np.linalg.norm(points[..., None, :2] - columns[:, :2], axis=-1)
+    across = column_distance(points, columns)
     near = footprint(limits) * (1 - REL_TOL) - 2 * RESOLUTION
     return (across < near) & (points[..., None, 2] <= near), across
 
@@ -220,14 +224,15 @@ def _keep_out(positions: np.ndarray, times: np.ndarray, columns: np.ndarray, lim
     the stretch before it first leaves a column it started in (it was flying just below the vehicle
     that was lost); and one per vehicle and lost vehicle whose footprint it enters after that."""
     inside, across = in_keep_out(positions, columns, limits)  # (T, N, D)
-    standing = times[:, None, None] <= column_ends(columns)[None, None, :]
+    ends = column_ends(columns)
+    standing = times[:, None, None] <= ends[None, None, :]
     inside &= standing
     n_t = len(positions)
     first_out = np.where((~inside).any(axis=0), np.argmax(~inside, axis=0), n_t)  # (N, D)
     leaving = (np.arange(n_t)[:, None, None] < first_out) & (first_out < n_t)
     broken = inside & ~leaving
     grounded = np.zeros_like(inside)
-    down = int(np.searchsorted(times, column_ends(columns).min(), side="right"))  # the first sample a column is gone
+    down = int(np.searchsorted(times, ends.min(), side="right"))  # the first sample a column is gone
     grounded[down:] = on_footprint(positions[down:], columns, limits)[0] & ~standing[down:]
     return [v for d in range(inside.shape[2])
             for kind, mask, limit in (("keep_out", broken, limits.checked_separation),
