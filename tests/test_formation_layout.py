@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 import pytest
 
+from clipswarm_gcs.formation.evaluate import Evaluator
 from clipswarm_gcs.formation.layout import (EVEN_STRETCH, formation_outline, largest_dark_stretch,
                                             on_outline_share, outline_layout, search_spacing, shape_distance,
                                             shape_region, true_shape_iou)
@@ -229,30 +232,32 @@ def squashed_diamond() -> np.ndarray:
     return CENTRE + (positions - CENTRE) * [1.0, 0.8]
 
 
+@contextmanager
 def iou_steady(prompt: str, contour: str = "hull"):
     scorer = IouScorer()
     scorer.set_prompt(prompt)
-    return steady_score(scorer, Drawer(scorer.image_size, contour))
+    with Evaluator(scorer, contour) as evaluate:
+        yield steady_score(evaluate)
 
 
 def test_the_polish_raises_the_score_and_its_lights_stay_even_on_their_outline_near_the_found_one():
     laid = outline_layout(squashed_diamond(), "hull")
-    score = iou_steady("a diamond")
-    [start] = score(laid[None])
+    with iou_steady("a diamond") as score:
+        [start] = score(laid[None])
 
-    polished = polish_layout(laid, start, score, "hull", 0.0, target=1.0, seed=3, budget=96)
+        polished = polish_layout(laid, start, score, "hull", 0.0, target=1.0, seed=3, budget=96)
 
-    assert polished.score > start  # the IoU scorer rewards undoing the squash
-    assert polished.score == pytest.approx(score(polished.positions[None])[0])
-    assert 0 < polished.tries <= 96
-    own = formation_outline(polished.positions, "hull")
-    assert polished.positions.shape == laid.shape
-    assert on_outline_share(polished.positions, own) == 1.0
-    assert largest_dark_stretch(polished.positions, own) <= EVEN_STRETCH
-    # size and place are free; the shape stays within the drift (the lights' own outline, a hair inside the moved one)
-    assert shape_distance(shape_region(own), shape_region(formation_outline(laid, "hull"))) <= SHAPE_DRIFT + 0.002
-    again = polish_layout(laid, start, score, "hull", 0.0, target=1.0, seed=3, budget=96)
-    np.testing.assert_array_equal(again.positions, polished.positions)
+        assert polished.score > start  # the IoU scorer rewards undoing the squash
+        assert polished.score == pytest.approx(score(polished.positions[None])[0])
+        assert 0 < polished.tries <= 96
+        own = formation_outline(polished.positions, "hull")
+        assert polished.positions.shape == laid.shape
+        assert on_outline_share(polished.positions, own) == 1.0
+        assert largest_dark_stretch(polished.positions, own) <= EVEN_STRETCH
+        # size and place are free; the shape stays within the drift (the lights' own outline, a hair inside the moved one)
+        assert shape_distance(shape_region(own), shape_region(formation_outline(laid, "hull"))) <= SHAPE_DRIFT + 0.002
+        again = polish_layout(laid, start, score, "hull", 0.0, target=1.0, seed=3, budget=96)
+        np.testing.assert_array_equal(again.positions, polished.positions)
 
 
 def test_the_polish_never_lowers_the_score_and_scores_nothing_at_the_target():
@@ -274,15 +279,15 @@ def test_the_polish_never_lowers_the_score_and_scores_nothing_at_the_target():
 
 def test_the_polish_keeps_an_alpha_outlines_lights_even():
     laid = outline_layout(found("star", edge=50, inside=6)[0], "alpha")
-    score = iou_steady("a star", "alpha")
-    [start] = score(laid[None])
+    with iou_steady("a star", "alpha") as score:
+        [start] = score(laid[None])
 
-    polished = polish_layout(laid, start, score, "alpha", 0.0, target=1.0, seed=1, budget=32)
+        polished = polish_layout(laid, start, score, "alpha", 0.0, target=1.0, seed=1, budget=32)
 
-    own = formation_outline(polished.positions, "alpha")
-    assert polished.score >= start
-    assert on_outline_share(polished.positions, own) == 1.0
-    assert largest_dark_stretch(polished.positions, own) <= EVEN_STRETCH
+        own = formation_outline(polished.positions, "alpha")
+        assert polished.score >= start
+        assert on_outline_share(polished.positions, own) == 1.0
+        assert largest_dark_stretch(polished.positions, own) <= EVEN_STRETCH
 
 
 def test_a_steady_score_is_the_mean_over_sub_pixel_shifts():
@@ -294,7 +299,8 @@ def test_a_steady_score_is_the_mean_over_sub_pixel_shifts():
     offsets = np.array([[dx, dy] for dy in (-0.25, 0.25) for dx in (-0.25, 0.25)]) * pixel
     assert SHIFTS ** 2 == len(offsets)
 
-    [steady] = steady_score(scorer, drawer)(positions[None])
+    with Evaluator(scorer, "hull") as evaluate:
+        [steady] = steady_score(evaluate)(positions[None])
 
     each = scorer.score(drawer.draw(positions[None] + offsets[:, None]).images)
     assert steady == pytest.approx(each.mean())

@@ -16,6 +16,7 @@ from clipswarm_gcs.cli import app
 from clipswarm_gcs.colour import BASIC, NAMED
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.colour import choose_colour
+from clipswarm_gcs.formation.evaluate import Evaluator
 from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers import Scorer, make_scorer
@@ -195,3 +196,27 @@ def test_formation_command_with_a_local_checkpoint(tiny, tmp_path, monkeypatch, 
     # rescored steady (polish.steady_score: the mean over sub-pixel shifts), near the search's own best
     assert abs(scores["found"] - max(result.history)) < 0.05
     assert sorted(p.name for p in out.glob("*.png")) == ["best_0001.png", "best_0006.png", "similarity.png"]
+
+
+@pytest.mark.parametrize("contour", ["hull", "alpha"])
+def test_scoring_in_lanes_gives_each_formation_the_score_it_gets_alone(tiny, contour):
+    model, _ = tiny
+    scorer = _scorer(model)
+    scorer.set_prompt("a diamond")
+    population = np.random.default_rng(4).uniform(0, 100, (70, 25, 2))  # batches of 32, 32 and 6
+    drawn = Drawer(scorer.image_size, contour).draw(population)
+    alone = np.concatenate([scorer.score(image[None]) for image in drawn.images])
+    threads, ours = [], torch.get_num_threads()
+
+    def start() -> None:
+        ClipScorer.lane_start()
+        threads.append(torch.get_num_threads())
+
+    scorer.lane_start = start  # type: ignore[method-assign]
+    for lanes in (1, 2, 3):
+        with Evaluator(scorer, contour, batch_size=32, lanes=lanes) as evaluate:
+            evaluated = evaluate(population)
+        np.testing.assert_allclose(evaluated.scores, alone, atol=1e-5)
+        np.testing.assert_array_equal(evaluated.on_contour, drawn.on_contour)
+    assert threads == [1] * 5  # the lanes (2 and 3 of them) run torch on one thread each
+    assert torch.get_num_threads() == ours  # and this thread's torch keeps its own

@@ -41,11 +41,11 @@ from typing import Literal
 
 import numpy as np
 
+from clipswarm_gcs.formation.evaluate import Evaluator
 from clipswarm_gcs.formation.layout import (IOU_RESOLUTION, LayoutError, arc_lengths, formation_outline,
                                             lay_on_outline, outline_corners, outline_layout, outline_unit,
                                             shape_distance, shape_region)
 from clipswarm_gcs.formation.params import ContourKind
-from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers import Scorer
 from clipswarm_gcs.formation.types import CANVAS, Formation
 
@@ -90,12 +90,13 @@ Score = Callable[[np.ndarray], np.ndarray]
 """(n, m, 2) formations -> (n,) scores."""
 
 
-def steady_score(scorer: Scorer, drawer: Drawer) -> Score:
+def steady_score(evaluate: Evaluator) -> Score:
     """Formations scored as the mean over the `SHIFTS` x `SHIFTS` sub-pixel shifts of their drawing.
 
-    The scorer must have its prompt set. Every formation costs `SHIFTS` ** 2
-    drawings, all scored in one call per batch.
+    The evaluator's scorer must have its prompt set. Every formation costs
+    `SHIFTS` ** 2 drawings.
     """
+    drawer = evaluate.drawer
     pixel = float(drawer.to_canvas(np.array([1.0, 0.0]))[0] - drawer.to_canvas(np.array([0.0, 0.0]))[0])
     grid = ((np.arange(SHIFTS) + 0.5) / SHIFTS - 0.5) * pixel
     offsets = np.stack(np.meshgrid(grid, grid), axis=-1).reshape(-1, 2)
@@ -103,7 +104,7 @@ def steady_score(scorer: Scorer, drawer: Drawer) -> Score:
     def score(formations: np.ndarray) -> np.ndarray:
         n, m, _ = formations.shape
         shifted = (formations[:, None] + offsets[None, :, None]).reshape(-1, m, 2)
-        return np.asarray(scorer.score(drawer.draw(shifted).images), float).reshape(n, len(offsets)).mean(axis=1)
+        return evaluate(shifted).scores.reshape(n, len(offsets)).mean(axis=1)
 
     return score
 
@@ -233,11 +234,11 @@ def choose_layout(formation: Formation, scorer: Scorer, spacing: float, toleranc
     except LayoutError as err:
         return LayoutChoice(formation, "found", formation.score, None, None, reason=str(err))
     scorer.set_prompt(formation.prompt)
-    score = steady_score(scorer, Drawer(scorer.image_size, formation.contour,
-                                        drawing=formation.params.get("drawing", "contour")))
-    before, even = (float(s) for s in score(np.stack([formation.positions, laid])))
-    polished = polish_layout(laid, even, score, formation.contour, spacing,
-                             before - tolerance, seed=formation.seed, budget=budget)
+    with Evaluator(scorer, formation.contour, formation.params.get("drawing", "contour")) as evaluate:
+        score = steady_score(evaluate)
+        before, even = (float(s) for s in score(np.stack([formation.positions, laid])))
+        polished = polish_layout(laid, even, score, formation.contour, spacing,
+                                 before - tolerance, seed=formation.seed, budget=budget)
     after = polished.score
     kept: Literal["outline", "found"] = "outline" if after >= before - tolerance else "found"
     chosen = replace(formation, positions=polished.positions, score=after) if kept == "outline" else \

@@ -19,15 +19,15 @@ reproduces a run on the same machine.
 from __future__ import annotations
 
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from time import perf_counter
 
 import numpy as np
 
 from clipswarm_gcs.errors import UserError
+from clipswarm_gcs.formation.evaluate import Evaluator
 from clipswarm_gcs.formation.methods import SearchMethod, make_method
-from clipswarm_gcs.formation.params import ContourKind, DrawingKind, SearchParams
+from clipswarm_gcs.formation.params import SearchParams
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers import Differentiable, Scorer
 from clipswarm_gcs.formation.types import CANVAS, Formation
@@ -126,43 +126,6 @@ def spread(formations: np.ndarray, spacing: float, rounds: int = 30) -> np.ndarr
     return formations
 
 
-class _Evaluator:
-    """Steps 3-4 over a population, batch by batch: batch i+1 is drawn in a thread while batch i is scored.
-
-    Two drawers take turns, so a batch's drawings stay valid while it is scored.
-    Torch releases the GIL while it encodes: with a GPU the CPU draws while the
-    GPU encodes; on a CPU-only machine drawing costs ~2 % of encoding anyway.
-    """
-
-    def __init__(self, scorer: Scorer, contour: ContourKind, drawing: DrawingKind, batch_size: int) -> None:
-        self.scorer, self.batch_size = scorer, batch_size
-        self.drawers = tuple(Drawer(scorer.image_size, contour, drawing=drawing) for _ in range(2))
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="draw")
-
-    def close(self) -> None:
-        self._pool.shutdown()
-
-    def __call__(self, population: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(n,) scores and (n, m) on-contour flags of every formation."""
-        n, m, _ = population.shape
-        starts = range(0, n, self.batch_size)
-        scores, on_contour = np.empty(n), np.empty((n, m), bool)
-
-        def draw(j: int) -> Future:
-            batch = population[starts[j]: starts[j] + self.batch_size]
-            return self._pool.submit(self.drawers[j % 2].draw, batch)
-
-        pending = draw(0)
-        for j, start in enumerate(starts):
-            drawings = pending.result()
-            if j + 1 < len(starts):
-                pending = draw(j + 1)
-            stop = start + len(drawings.images)
-            scores[start:stop] = self.scorer.score(drawings.images)
-            on_contour[start:stop] = drawings.on_contour
-        return scores, on_contour
-
-
 def check_prompt(prompt: str) -> None:
     """A prompt must say something: checked before any model is loaded."""
     if not prompt.strip():
@@ -189,7 +152,7 @@ def search(prompt: str, scorer: Scorer, params: SearchParams = SearchParams(), s
     budget = search_budget(params, method)
     scorer.set_prompt(prompt)
     rng = np.random.default_rng(seed)
-    evaluate = _Evaluator(scorer, params.contour, params.drawing, params.batch_size)
+    evaluate = Evaluator(scorer, params.contour, params.drawing, params.batch_size)
     geometry = Drawer(scorer.image_size, params.contour)
     slope = None
     if isinstance(scorer, Differentiable):
@@ -205,7 +168,8 @@ def search(prompt: str, scorer: Scorer, params: SearchParams = SearchParams(), s
     try:
         while True:
             population = population[: budget - evaluations]
-            scores, on_contour = evaluate(population)
+            evaluated = evaluate(population)
+            scores, on_contour = evaluated.scores, evaluated.on_contour
             evaluations += len(population)
             top = int(np.argmax(scores))
             score = float(scores[top])

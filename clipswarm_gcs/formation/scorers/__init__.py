@@ -8,7 +8,9 @@ the IoU test scorer with a known optimum (`iou.IouScorer`). A scorer whose
 score has a gradient in the drawing's pixels is `Differentiable` (the CLIP
 ones are, the IoU one is not): searches may then climb it. A scorer may also
 say `sees_colour = True` (open_clip models do): the formation's light colour is
-then the model's choice, from `encode_images` and `encode_texts` (`formation.colour`).
+then the model's choice, from `encode_images` and `encode_texts` (`formation.colour`). And it may say
+how many `lanes` it scores best in at once, with a `lane_start()` to run in each lane's thread
+(`formation.evaluate`: the CLIP scorers run a lane a core on a CPU).
 
 `make_scorer` turns a `--clip` spec into a scorer. It checks what it can
 (spec syntax, that a checkpoint file exists) before importing torch, so that

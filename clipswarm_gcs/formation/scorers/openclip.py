@@ -178,6 +178,17 @@ class ClipScorer:
                                 f"pass a local file: --clip {name}:/path/to/open_clip_pytorch_model.bin") from None
         return cls(model, tokenizer, ImageNorm.from_model(model), device=dev, precision=precision, id=model_id)
 
+    @property
+    def lanes(self) -> int:
+        """How many lanes to score in at once (`formation.evaluate`): on a CPU one a torch thread, each lane on
+        one thread of its own (`lane_start`); on a GPU one, which the device keeps busy."""
+        return torch.get_num_threads() if self.device.type == "cpu" else 1
+
+    @staticmethod
+    def lane_start() -> None:
+        """Run in each lane's thread before it scores: torch on that thread alone (the setting is the thread's)."""
+        torch.set_num_threads(1)
+
     def _autocast(self) -> Any:
         return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16")
 
