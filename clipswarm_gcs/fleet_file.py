@@ -130,10 +130,12 @@ class ShowGeometry(_Model):
     min_vehicles: PositiveInt = 3
 
 
-TRACKED_LIMITS = {"max_acceleration": 2.0, "max_jerk": 3.0, "max_speed_down": 1.5}
-"""Where the PX4-calibrated fake tracks the show within 1 m for 4 % more show time than
-Skybrush's 4 m/s^2 and 5 m/s^3 (scripts/tune_tracking.py), descending no faster than PX4 can
-(MPC_Z_VEL_MAX_DN, 1.5 m/s by default); the sitl fleet files use them."""
+TRACKED_LIMITS = {"max_speed_xy": 3.0, "max_acceleration": 2.0, "max_jerk": 3.0, "max_speed_down": 1.5}
+"""Where the PX4-calibrated fake, wander included, tracks a show of 5 or 12 vehicles within 1 m
+(scripts/tune_tracking.py): PX4's lag grows with speed (12 vehicles, mean model: 0.64 m at 5 m/s,
+0.41 m at 3, for a show 3 % longer) and with acceleration (4 % more show time than Skybrush's 4 m/s^2
+and 5 m/s^3); descending no faster than PX4 can (MPC_Z_VEL_MAX_DN, 1.5 m/s by default). The sitl fleet
+files use them."""
 
 
 class Limits(_Model):

@@ -35,7 +35,7 @@ show:
 limits:                 # Skybrush Studio's safety-check defaults, but acceleration and jerk (see below)
   min_separation: 3.0   # m, centre to centre, that the vehicles must keep
   tracking_allowance: 1.0 # m each may be off its setpoint: setpoints kept 3 + 2 x 1 = 5 m apart
-  max_speed_xy: 10.0    # m/s
+  max_speed_xy: 3.0     # m/s: faster, PX4 lags further behind (0.64 m at 5 m/s, 0.41 m at 3: scripts/tune_tracking.py)
   max_speed_up: 2.0     # m/s
   max_speed_down: 1.5   # m/s: PX4 descends no faster (MPC_Z_VEL_MAX_DN)
   max_acceleration: 2.0 # m/s^2: with jerk 3, PX4 tracks within 1 m (scripts/tune_tracking.py)

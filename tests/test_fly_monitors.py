@@ -11,8 +11,9 @@ import pytest
 
 from clipswarm_gcs.fleet.events import FlightSink
 from clipswarm_gcs.fleet.flight_state import FlightState
-from clipswarm_gcs.fleet.landing import (SETTLE_HOLD_S, TOUCHDOWN_GRACE_S, TOUCHDOWN_SPEED_M_S, Settling,
-                                         hover_offset, land_when_settled)
+from clipswarm_gcs.fleet.landing import (DRIFT_FLOOR_M, DRIFT_PAUSE_M, DRIFT_RESUME_M, SETTLE_HOLD_S,
+                                         TOUCHDOWN_GRACE_S, TOUCHDOWN_SPEED_M_S, Settling, hover_offset,
+                                         land_when_settled)
 from clipswarm_gcs.fleet.options import FlightOptions
 from clipswarm_gcs.fleet.separation import SeparationMonitor
 from clipswarm_gcs.fleet.vehicle import VehicleState
@@ -153,6 +154,45 @@ def test_a_flying_vehicle_of_the_show_low_on_battery_is_a_fault_once_one_dropped
     assert "battery 14 %" in faults[0].detail
 
 
+class Descending:
+    """Stands in for the setpoint stream's descents: what it was told, and when."""
+
+    def __init__(self, now: list[float]) -> None:
+        self.now = now
+        self.descended: list[tuple[int, float, float, float]] = []
+        self.paused: list[tuple[int, bool, float]] = []
+
+    def descend(self, sysid: int, speed_m_s: float, below_m: float) -> None:
+        self.descended.append((sysid, speed_m_s, below_m, self.now[0]))
+
+    def pause_descent(self, sysid: int, paused: bool) -> None:
+        self.paused.append((sysid, paused, self.now[0]))
+
+
+def test_a_descent_pauses_while_the_vehicle_is_pushed_off_its_point_and_lands_later_for_it():
+    now = [0.0]
+    v = SimpleNamespace(sysid=1, state=state((0.05, 0.0, -1.2), (0.0, 0.0, 0.0), (0.0, 0.0, -1.2)))
+    v.state.landed = "IN_AIR"
+    descents, landed = Descending(now), []
+    path = {1.0: (DRIFT_PAUSE_M + 0.1, -1.0), 2.0: (DRIFT_RESUME_M + 0.05, -1.0), 3.0: (DRIFT_RESUME_M - 0.05, -1.0),
+            4.0: (DRIFT_PAUSE_M + 0.1, -DRIFT_FLOOR_M / 2)}  # pushed off, coming back, back, off again near the ground
+
+    async def land(ready: list[int]) -> None:
+        landed.extend((sid, now[0]) for sid in ready)
+        now[0] = round(now[0] + 0.25, 2)
+        if now[0] in path:
+            off, height = path[now[0]]
+            v.state.ned = (off, 0.0, height)
+
+    asyncio.run(land_when_settled([v], lambda: now[0], Heard(), land, timeout_s=30.0, descents=descents))
+    [(_, _, _, began)] = descents.descended
+    assert [(p, t) for _, p, t in descents.paused] == [(True, 1.0), (False, 3.0)]  # near the ground it sinks on
+    # never reported on the ground: handed over once overdue, the two seconds it waited later
+    due = began + 1.2 / TOUCHDOWN_SPEED_M_S + TOUCHDOWN_GRACE_S + 2.0
+    [(sid, at)] = landed
+    assert sid == 1 and due <= at < due + 0.25  # the first step of the wait at or after it
+
+
 def test_each_settled_vehicle_is_flown_down_and_handed_to_land_once_on_the_ground():
     now = [0.0]
     hover = (0.0, 0.0, -1.2)
@@ -160,11 +200,8 @@ def test_each_settled_vehicle_is_flown_down_and_handed_to_land_once_on_the_groun
     b.state.ned = (0.8, 0.0, -1.2)  # far off its hover point: waits for the timeout
     for v in (a, b):
         v.state.landed = "IN_AIR"
-    descended: list[tuple[int, float, float, float]] = []
     landed: list[tuple[int, float]] = []
-
-    def descend(sid: int, speed: float, below: float) -> None:
-        descended.append((sid, speed, below, now[0]))
+    descents = Descending(now)
 
     async def land(ready: list[int]) -> None:
         landed.extend((sid, now[0]) for sid in ready)
@@ -173,8 +210,9 @@ def test_each_settled_vehicle_is_flown_down_and_handed_to_land_once_on_the_groun
             a.state.landed = "ON_GROUND"  # it got down at 3 s; b never reports it
 
     heard = Heard()
-    asyncio.run(land_when_settled([a, b], lambda: now[0], heard, land, timeout_s=5.0, descend=descend))
-    (sid_a, speed, below, at_a), (sid_b, _, _, at_b) = descended
+    asyncio.run(land_when_settled([a, b], lambda: now[0], heard, land, timeout_s=5.0, descents=descents))
+    (sid_a, speed, below, at_a), (sid_b, _, _, at_b) = descents.descended
+    assert descents.paused == []  # b is off its point, but out of time to wait: it comes down regardless
     assert (sid_a, sid_b) == (1, 2) and speed == TOUCHDOWN_SPEED_M_S and below > 0
     assert at_a == pytest.approx(SETTLE_HOLD_S, abs=0.3) and at_b > 5.0
     # a lands once on the ground; b, which never says so, once its descent from 1.2 m is overdue

@@ -188,6 +188,16 @@ def test_a_descent_sinks_over_its_point_to_below_the_ground(path):
     stream.tick()
     ned, vel, _ = radios[0].sent
     assert ned[:2] == over[:2] and ned[2] == pytest.approx(over[2] + 0.7) and vel == [0.0, 0.0, 0.7]
+    stream.pause_descent(radios[0].sysid, True)  # pushed off its point: it stops sinking ...
+    now[0] = 2.0
+    stream.tick()
+    ned, vel, _ = radios[0].sent
+    assert ned[2] == pytest.approx(over[2] + 0.7) and vel == [0.0, 0.0, 0.0]
+    stream.pause_descent(radios[0].sysid, False)  # ... and sinks on from there once back
+    now[0] = 2.5
+    stream.tick()
+    ned, vel, _ = radios[0].sent
+    assert ned[2] == pytest.approx(over[2] + 0.7 + 0.35) and vel == [0.0, 0.0, 0.7]
     now[0] = 60.0
     stream.tick()
     assert radios[0].sent[0][2] == 0.5 and radios[0].sent[1] == [0.0, 0.0, 0.7]

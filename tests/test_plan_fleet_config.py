@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from clipswarm_gcs.errors import UserError
-from clipswarm_gcs.fleet_file import FleetConfig
+from clipswarm_gcs.fleet_file import TRACKED_LIMITS, FleetConfig
 from clipswarm_gcs.pipeline import load_fleet
 from clipswarm_gcs.sitl.layout import DEFAULT_GRID_SPACING
 from clipswarm_gcs.sitl.section import demo_fleet, grid_vehicles, sitl_fleet_config, sitl_section
@@ -36,6 +36,19 @@ def test_px4_fleet_file_has_instances_and_geodetic_homes():
                                                 "home": {"lat": float(g[0]), "lon": float(g[1]), "alt": float(g[2])}}
                                                for v, g in zip(config.vehicles, geo)]})
     np.testing.assert_allclose(back.homes(), config.homes(), atol=1e-6)
+
+
+def test_twelve_vehicle_px4_fleet_file_follows_px4s_ports_and_tracked_limits():
+    config = load_fleet(SITL / "fleet-px4-12.yaml")
+    assert config.sitl is None and config.sysids == list(range(1, 13))
+    ports = [int(v.url.rsplit(":", 1)[1]) for v in config.vehicles]
+    assert ports == list(range(14540, 14550)) + [14549, 14549]  # instance i: 14540 + i, 14549 from instance 9 on
+    homes = config.homes()
+    d = np.linalg.norm(homes[:, None] - homes[None], axis=-1) + np.eye(12) * 1e9
+    assert d.min() >= config.limits.min_separation + 2 * config.limits.tracking_allowance
+    for key, value in TRACKED_LIMITS.items():
+        assert getattr(config.limits, key) == value
+    assert load_fleet(SITL / "fleet-px4.yaml").limits == config.limits
 
 
 def test_sitl_count_generates_a_ground_grid():

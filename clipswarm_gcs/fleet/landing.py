@@ -10,7 +10,10 @@ once near that point and nearly still for a moment (or after a timeout, since a 
 cannot settle must still come down), is flown on down under offboard, at PX4's own landing speed
 (MPC_LAND_SPEED), by a setpoint that keeps sinking below the ground: its position loop holds it
 over home to the ground, and PX4's land detector (a descent asked for, none made, low thrust)
-then reports it landed. Then it is handed to PX4's Land, which on the ground disarms (and which
+then reports it landed. A vehicle pushed off its point on the way down (more than
+`DRIFT_PAUSE_M`) stops sinking until it is back within `DRIFT_RESUME_M`, so that it does not
+touch down where the push left it; near the ground, or once the settle timeout has passed, it
+sinks on regardless. Then it is handed to PX4's Land, which on the ground disarms (and which
 lands it from wherever it is should the land detector not have fired in time). Each one goes on
 its own: a hover wanders (PX4 SITL: 0.2-1 m off a still setpoint), so a settled vehicle kept
 waiting for the others would have drifted off again by the time it lands.
@@ -24,6 +27,7 @@ from __future__ import annotations
 import asyncio
 import math
 from collections.abc import Awaitable, Callable, Sequence
+from typing import Protocol
 
 from clipswarm_gcs.fleet.events import FlightSink
 from clipswarm_gcs.fleet.vehicle import CommandFailed, Status, Vehicle, VehicleState
@@ -47,6 +51,23 @@ TOUCHDOWN_BELOW_M = 0.5
 """How far under the ground the descending setpoint goes on to, so that the thrust winds down."""
 TOUCHDOWN_GRACE_S = 3.0
 """How long after the descent should have reached the ground PX4's Land takes over anyway."""
+DRIFT_PAUSE_M = 0.3
+"""How far off its point (horizontally) a descending vehicle stops sinking. On the fake with wander
+(40 seeded hovers at 1.2 m), pausing past 0.3 m and sinking on within 0.2 m touched down 0.20 m
+from home (mean; 90 % within 0.32 m, all within 0.41 m) against 0.32 m (0.57 m, 0.70 m) sinking
+straight down, for half a second more on average."""
+DRIFT_RESUME_M = 0.2
+"""How near its point a paused vehicle has to come back to sink on."""
+DRIFT_FLOOR_M = 0.2
+"""Height under which a vehicle sinks on however far off: too near the ground to hover."""
+
+
+class Descents(Protocol):
+    """What flies vehicles down to the ground (`stream.SetpointStream`)."""
+
+    def descend(self, sysid: int, speed_m_s: float, below_m: float) -> None: ...
+
+    def pause_descent(self, sysid: int, paused: bool) -> None: ...
 
 
 def hover_offset(state: VehicleState) -> tuple[float, float] | None:
@@ -75,18 +96,18 @@ class Settling:
 
 async def land_when_settled(vehicles: Sequence[Vehicle], clock: Callable[[], float], feed: FlightSink,
                             land: Callable[[list[int]], Awaitable[None]], check: Callable[[], None] = lambda: None,
-                            timeout_s: float = SETTLE_TIMEOUT_S,
-                            descend: Callable[[int, float, float], None] | None = None) -> None:
-    """Fly each vehicle down to the ground (`descend(sysid, speed, below)`) as soon as it has settled
-    on its setpoint, the rest at the timeout, and hand it to `land` (sysids) once on the ground (or
-    once its descent is overdue); without `descend`, hand it to `land` at once. Tell the feed of
-    each one. `land` is awaited on every step, with the vehicles that got down since the last (often
-    none), so that it can look after others meanwhile; `check` runs on every step too (the flight's
-    fault check: it may raise to stop the wait)."""
+                            timeout_s: float = SETTLE_TIMEOUT_S, descents: Descents | None = None) -> None:
+    """Fly each vehicle down to the ground (`descents`) as soon as it has settled on its setpoint, the
+    rest at the timeout, pausing its descent while it is pushed off its point, and hand it to `land`
+    (sysids) once on the ground (or once its descent is overdue); without `descents`, hand it to `land`
+    at once. Tell the feed of each one. `land` is awaited on every step, with the vehicles that got
+    down since the last (often none), so that it can look after others meanwhile; `check` runs on
+    every step too (the flight's fault check: it may raise to stop the wait)."""
     rule = Settling()
     start = clock()
     waiting = {v.sysid: v for v in vehicles}
     descending: dict[int, tuple[Vehicle, float]] = {}  # sysid -> (vehicle, when it is due on the ground)
+    paused: dict[int, float] = {}  # sysid -> since when its descent has been paused
     while True:
         check()
         now = clock()
@@ -97,19 +118,45 @@ async def land_when_settled(vehicles: Sequence[Vehicle], clock: Callable[[], flo
                 del waiting[sid]
                 feed.event("settled", sysid=sid, settled=not timed_out, waited_s=round(now - start, 2),
                            offset_m=None if offset is None else round(offset[0], 3))
-                if descend is None:
+                if descents is None:
                     descending[sid] = (v, now)
                     continue
                 height = -v.state.ned[2] if v.state.ned is not None else 0.0
-                descend(sid, TOUCHDOWN_SPEED_M_S, TOUCHDOWN_BELOW_M)
+                descents.descend(sid, TOUCHDOWN_SPEED_M_S, TOUCHDOWN_BELOW_M)
+                v.state.status = Status.LANDING
                 descending[sid] = (v, now + max(height, 0.0) / TOUCHDOWN_SPEED_M_S + TOUCHDOWN_GRACE_S)
-        down = [sid for sid, (v, due) in descending.items() if v.state.on_ground or now >= due]
+        if descents is not None:
+            for sid, (v, due) in descending.items():
+                if _pushed_off(v.state, timed_out):
+                    if sid not in paused:
+                        paused[sid] = now
+                        descents.pause_descent(sid, True)
+                        feed.event("descent_paused", sysid=sid, offset_m=round(hover_offset(v.state)[0], 3))
+                elif sid in paused and _back_on(v.state, timed_out):
+                    descending[sid] = (v, due + now - paused.pop(sid))  # what it has not sunk is still to come
+                    descents.pause_descent(sid, False)
+        down = [sid for sid, (v, due) in descending.items()
+                if v.state.on_ground or (now >= due and sid not in paused)]
         for sid in down:
             del descending[sid]
         await land(down)
         if not waiting and not descending:
             return
         await asyncio.sleep(0.05)
+
+
+def _pushed_off(state: VehicleState, timed_out: bool) -> bool:
+    """Off its point by more than `DRIFT_PAUSE_M` high enough to hover, while there is time to wait."""
+    offset = hover_offset(state)
+    return (not timed_out and offset is not None and offset[0] > DRIFT_PAUSE_M and state.ned is not None
+            and -state.ned[2] > DRIFT_FLOOR_M)
+
+
+def _back_on(state: VehicleState, timed_out: bool) -> bool:
+    """Back within `DRIFT_RESUME_M` of its point, or out of time or height to wait in."""
+    offset = hover_offset(state)
+    return (timed_out or offset is None or offset[0] <= DRIFT_RESUME_M or state.ned is None
+            or -state.ned[2] <= DRIFT_FLOOR_M)
 
 
 class Touchdowns:

@@ -543,12 +543,8 @@ class FleetManager:
             for sid in ready:
                 self.vehicles[sid].state.status = Status.LANDING
 
-        def descend(sid: int, speed_m_s: float, below_m: float) -> None:
-            stream.descend(sid, speed_m_s, below_m)
-            self.vehicles[sid].state.status = Status.LANDING
-
         await land_when_settled(self._to_do("land"), self.clock, self.feed, land, self._faults.raise_pending,
-                                descend=descend)
+                                descents=stream)
         self._set_phase("landing")
         await self._wait(lambda: all(v.state.on_ground for v in vs), self.options.land_timeout_s,
                          lambda: FaultEvent(Fault.COMMAND_FAILED, next(v.sysid for v in vs if not v.state.on_ground),

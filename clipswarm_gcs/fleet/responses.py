@@ -231,9 +231,9 @@ class Responses:
                 self._waiting_to_land.add(sid)
             await self._land_when_clear()
 
-        down_to_ground = stream.descend if target == path.end else None  # from the low hover, as a show ends
+        down_to_ground = stream if target == path.end else None  # from the low hover, as a show ends
         await land_when_settled([self._vehicles[s] for s in sysids if s not in self._lost], clock, self._feed, land,
-                                descend=down_to_ground)
+                                descents=down_to_ground)
 
     def _clearance(self, moving: list[int], staying: list[int], t_from: float, t_to: float) -> float:
         """Closest approach of `moving` (flying the plan from t_from to t_to) to where `staying` are now."""

@@ -19,6 +19,7 @@ from __future__ import annotations
 import asyncio
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -141,6 +142,23 @@ class PlanClock:
 _STILL = [0.0, 0.0, 0.0]
 
 
+@dataclass
+class _Descent:
+    """A setpoint sinking from (n, e, d) since `since` at `speed` m/s to `below` m under the ground, or
+    paused at d."""
+
+    n: float
+    e: float
+    d: float
+    since: float
+    speed: float
+    below: float
+    paused: bool = False
+
+    def depth(self, now: float) -> float:
+        return self.d if self.paused else min(self.d + self.speed * (now - self.since), self.below)
+
+
 class SetpointStream:
     """Sends every streamed vehicle its setpoint once per tick, on absolute deadlines.
 
@@ -166,7 +184,7 @@ class SetpointStream:
         self._lights = lights
         self.plan_clock = PlanClock(path.start)
         self._holds: dict[int, Sequence[float]] = {}
-        self._descents: dict[int, tuple[float, float, float, float, float, float]] = {}  # n, e, d, since, speed, below
+        self._descents: dict[int, _Descent] = {}
         self._following: set[int] = set()
         self.ticks = 0
         self.late_ticks = 0
@@ -202,7 +220,15 @@ class SetpointStream:
         n, e, d = state.setpoint
         self._following.discard(sysid)
         self._holds.pop(sysid, None)
-        self._descents[sysid] = (n, e, d, self._clock(), speed_m_s, below_m)
+        self._descents[sysid] = _Descent(n, e, d, self._clock(), speed_m_s, below_m)
+
+    def pause_descent(self, sysid: int, paused: bool) -> None:
+        """Stop a descending vehicle's setpoint sinking (`paused`: it has drifted off its point, and
+        would touch down there) or let it sink on."""
+        descent = self._descents.get(sysid)
+        if descent is not None and descent.paused != paused:
+            now = self._clock()
+            descent.d, descent.since, descent.paused = descent.depth(now), now, paused
 
     def release(self, sysid: int) -> None:
         """Stop streaming to a vehicle (a PX4 mode flies it now): it has no setpoint to be off from."""
@@ -248,8 +274,9 @@ class SetpointStream:
                 ned, vv, aa, tp = self._holds[sid], _STILL, _STILL, math.nan
                 meant = ned
             elif sid in self._descents:
-                n, e, d, since, speed, below = self._descents[sid]
-                ned, vv, aa, tp = [n, e, min(d + speed * (now - since), below)], [0.0, 0.0, speed], _STILL, math.nan
+                descent = self._descents[sid]
+                sink = 0.0 if descent.paused else descent.speed
+                ned, vv, aa, tp = [descent.n, descent.e, descent.depth(now)], [0.0, 0.0, sink], _STILL, math.nan
                 meant = ned  # it is meant to sink: no tracking error to speak of once down
             else:
                 continue
