@@ -11,7 +11,7 @@ import pytest
 
 from clipswarm_gcs.fleet.events import FlightSink
 from clipswarm_gcs.fleet.flight_state import FlightState
-from clipswarm_gcs.fleet.landing import (DRIFT_FLOOR_M, DRIFT_PAUSE_M, DRIFT_RESUME_M, SETTLE_HOLD_S,
+from clipswarm_gcs.fleet.landing import (DRIFT_FLOOR_M, DRIFT_PAUSE_M, DRIFT_RESUME_M, DRIFT_WAIT_S, SETTLE_HOLD_S,
                                          TOUCHDOWN_GRACE_S, TOUCHDOWN_SPEED_M_S, Settling, hover_offset,
                                          land_when_settled)
 from clipswarm_gcs.fleet.options import FlightOptions
@@ -212,11 +212,14 @@ def test_each_settled_vehicle_is_flown_down_and_handed_to_land_once_on_the_groun
     heard = Heard()
     asyncio.run(land_when_settled([a, b], lambda: now[0], heard, land, timeout_s=5.0, descents=descents))
     (sid_a, speed, below, at_a), (sid_b, _, _, at_b) = descents.descended
-    assert descents.paused == []  # b is off its point, but out of time to wait: it comes down regardless
+    # b, off its point at the timeout, starts down and waits on the way for as long as a descent may
+    (pause, paused_at), (sink_on, sinks_at) = [(p, t) for _, p, t in descents.paused]
+    assert {sid for sid, _, _ in descents.paused} == {2} and (pause, sink_on) == (True, False)
+    assert paused_at == pytest.approx(at_b, abs=0.3) and sinks_at == pytest.approx(5.0 + DRIFT_WAIT_S, abs=0.3)
     assert (sid_a, sid_b) == (1, 2) and speed == TOUCHDOWN_SPEED_M_S and below > 0
     assert at_a == pytest.approx(SETTLE_HOLD_S, abs=0.3) and at_b > 5.0
     # a lands once on the ground; b, which never says so, once its descent from 1.2 m is overdue
     assert landed[0] == (1, 3.0)
-    assert landed[1][0] == 2 and landed[1][1] >= at_b + 1.2 / TOUCHDOWN_SPEED_M_S + TOUCHDOWN_GRACE_S
+    assert landed[1][0] == 2 and landed[1][1] >= sinks_at + 1.2 / TOUCHDOWN_SPEED_M_S + TOUCHDOWN_GRACE_S
     settled = {sid: d["settled"] for what, sid, d in heard.events if what == "settled"}
     assert settled == {1: True, 2: False}

@@ -12,8 +12,8 @@ cannot settle must still come down), is flown on down under offboard, at PX4's o
 over home to the ground, and PX4's land detector (a descent asked for, none made, low thrust)
 then reports it landed. A vehicle pushed off its point on the way down (more than
 `DRIFT_PAUSE_M`) stops sinking until it is back within `DRIFT_RESUME_M`, so that it does not
-touch down where the push left it; near the ground, or once the settle timeout has passed, it
-sinks on regardless. Then it is handed to PX4's Land, which on the ground disarms (and which
+touch down where the push left it; near the ground, or `DRIFT_WAIT_S` after the settle timeout,
+it sinks on regardless. Then it is handed to PX4's Land, which on the ground disarms (and which
 lands it from wherever it is should the land detector not have fired in time). Each one goes on
 its own: a hover wanders (PX4 SITL: 0.2-1 m off a still setpoint), so a settled vehicle kept
 waiting for the others would have drifted off again by the time it lands.
@@ -60,6 +60,10 @@ DRIFT_RESUME_M = 0.2
 """How near its point a paused vehicle has to come back to sink on."""
 DRIFT_FLOOR_M = 0.2
 """Height under which a vehicle sinks on however far off: too near the ground to hover."""
+DRIFT_WAIT_S = 15.0
+"""How long after the settle timeout a descent may still pause: a vehicle that could not settle starts
+down at the timeout, and touches down nearer home waiting on the way for a moment back on its point
+(on the fake with wander, one that timed out 0.44 m off came straight down 0.67 m from home)."""
 
 
 class Descents(Protocol):
@@ -112,6 +116,7 @@ async def land_when_settled(vehicles: Sequence[Vehicle], clock: Callable[[], flo
         check()
         now = clock()
         timed_out = now - start > timeout_s
+        no_pausing = now - start > timeout_s + DRIFT_WAIT_S
         for sid, v in list(waiting.items()):
             offset = hover_offset(v.state)
             if rule.update(sid, offset, now) or timed_out:
@@ -127,12 +132,12 @@ async def land_when_settled(vehicles: Sequence[Vehicle], clock: Callable[[], flo
                 descending[sid] = (v, now + max(height, 0.0) / TOUCHDOWN_SPEED_M_S + TOUCHDOWN_GRACE_S)
         if descents is not None:
             for sid, (v, due) in descending.items():
-                if _pushed_off(v.state, timed_out):
+                if _pushed_off(v.state, no_pausing):
                     if sid not in paused:
                         paused[sid] = now
                         descents.pause_descent(sid, True)
                         feed.event("descent_paused", sysid=sid, offset_m=round(hover_offset(v.state)[0], 3))
-                elif sid in paused and _back_on(v.state, timed_out):
+                elif sid in paused and _back_on(v.state, no_pausing):
                     descending[sid] = (v, due + now - paused.pop(sid))  # what it has not sunk is still to come
                     descents.pause_descent(sid, False)
         down = [sid for sid, (v, due) in descending.items()
@@ -145,17 +150,17 @@ async def land_when_settled(vehicles: Sequence[Vehicle], clock: Callable[[], flo
         await asyncio.sleep(0.05)
 
 
-def _pushed_off(state: VehicleState, timed_out: bool) -> bool:
+def _pushed_off(state: VehicleState, no_pausing: bool) -> bool:
     """Off its point by more than `DRIFT_PAUSE_M` high enough to hover, while there is time to wait."""
     offset = hover_offset(state)
-    return (not timed_out and offset is not None and offset[0] > DRIFT_PAUSE_M and state.ned is not None
+    return (not no_pausing and offset is not None and offset[0] > DRIFT_PAUSE_M and state.ned is not None
             and -state.ned[2] > DRIFT_FLOOR_M)
 
 
-def _back_on(state: VehicleState, timed_out: bool) -> bool:
+def _back_on(state: VehicleState, no_pausing: bool) -> bool:
     """Back within `DRIFT_RESUME_M` of its point, or out of time or height to wait in."""
     offset = hover_offset(state)
-    return (timed_out or offset is None or offset[0] <= DRIFT_RESUME_M or state.ned is None
+    return (no_pausing or offset is None or offset[0] <= DRIFT_RESUME_M or state.ned is None
             or -state.ned[2] <= DRIFT_FLOOR_M)
 
 
