@@ -163,8 +163,9 @@ def test_three_vehicles_from_one_mavsdk_fly_to_their_points(layout):
 
             for d in drones.values():
                 await until(lambda d=d: arrived(d), 20)
-            for sysid, d in drones.items():  # each vehicle flew in its own frame, not the others'
-                assert math.dist(tuple(fleet.vehicle(sysid).commander.body.pos), goals[sysid]) < 0.3
+            for sysid, d in drones.items():  # each vehicle flew in its own frame, not the others' (3 m apart)
+                # the body a moment after its telemetry arrived, still settling: within 0.5 m, not 3
+                assert math.dist(tuple(fleet.vehicle(sysid).commander.body.pos), goals[sysid]) < 0.5
             await asyncio.gather(*(d.offboard.stop() for d in drones.values()))
             await asyncio.gather(*(d.land_and_disarm() for d in drones.values()))
             assert all(not v.commander.armed and v.commander.body.on_ground for v in fleet.vehicles.values())

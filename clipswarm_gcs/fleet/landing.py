@@ -53,9 +53,9 @@ TOUCHDOWN_GRACE_S = 3.0
 """How long after the descent should have reached the ground PX4's Land takes over anyway."""
 DRIFT_PAUSE_M = 0.3
 """How far off its point (horizontally) a descending vehicle stops sinking. On the fake with wander
-(40 seeded hovers at 1.2 m), pausing past 0.3 m and sinking on within 0.2 m touched down 0.20 m
-from home (mean; 90 % within 0.32 m, all within 0.41 m) against 0.32 m (0.57 m, 0.70 m) sinking
-straight down, for half a second more on average."""
+(`scripts/tune_landing.py`: 40 seeded hovers at 1.2 m), pausing past 0.3 m and sinking on within
+0.2 m touched down 0.20 m from home (mean; 90 % within 0.32 m, all within 0.41 m) against 0.29 m
+(0.52 m, 0.79 m) sinking straight down, for 1.6 s more from the settle's start to the ground."""
 DRIFT_RESUME_M = 0.2
 """How near its point a paused vehicle has to come back to sink on."""
 DRIFT_FLOOR_M = 0.2
