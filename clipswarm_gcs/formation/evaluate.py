@@ -6,8 +6,9 @@ population, with torch on one thread in that lane (`lane_start`). Small
 drawings make small convolutions, which torch's own threads split badly, and
 drawing is plain Python and OpenCV on one core; as lanes both cores stay busy
 with both. On the 2-core AMD EPYC (bundled model, 70 robots) the search loop
-scores 1.2-1.4x as many formations a second as with torch's two threads and
-the drawing in a thread beside them (`scripts/bench_scorer.py`).
+scores 1.07x as many hull drawings a second (579 against 542) and 1.2x as
+many alpha ones (490 against 409) as with torch's two threads and the drawing
+in a thread beside them (`scripts/bench_scorer.py`).
 
 A scorer of one lane (a GPU, an IoU scorer, one core) is pipelined instead:
 batch i+1 is drawn in a thread while batch i is scored, with two drawers taking
