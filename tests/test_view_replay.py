@@ -4,9 +4,13 @@ The record is a real PX4 SITL flight (tests/data/px4-sitl/diamond-5: 5 SIH vehic
 
 from __future__ import annotations
 
+import io
 import json
 import math
+import signal
 import socket
+import threading
+import time
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -20,7 +24,9 @@ from clipswarm_gcs.mission.analysis import flown_positions
 from clipswarm_gcs.mission.record import MissionRecord
 from clipswarm_gcs.planning.types import Plan
 from clipswarm_gcs.view.scene import record_frames
-from clipswarm_gcs.view.server import RecordSource, ViewServer
+from rich.console import Console
+
+from clipswarm_gcs.view.server import RecordSource, ViewServer, serve_record
 from fly_support import cli
 from view_support import Running, browser_page, needs_browser
 
@@ -115,3 +121,19 @@ def test_replay_page_plays_and_scrubs_the_record_in_chromium(rec, tmp_path):
             page.screenshot(path=str(tmp_path / "replay.png"))
         assert run.finish(interrupt=True) == 0
     assert (tmp_path / "replay.png").stat().st_size > 10_000
+
+
+@pytest.mark.timeout(60)
+def test_replay_view_stops_on_a_ctrl_c_that_the_kernel_hands_to_another_thread():
+    """A process-directed SIGINT may land on any thread; the waiting main thread must still see it."""
+    out = io.StringIO()
+
+    def interrupt_from_here() -> None:
+        while "view: http" not in out.getvalue():  # the server is up and the main thread waits
+            time.sleep(0.05)
+        signal.pthread_kill(threading.get_ident(), signal.SIGINT)  # this thread takes the signal, not main
+
+    threading.Thread(target=interrupt_from_here, daemon=True).start()
+    started = time.monotonic()
+    serve_record(RECORD, "127.0.0.1", 0, Console(file=out))
+    assert time.monotonic() - started < 20

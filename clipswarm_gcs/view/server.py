@@ -15,6 +15,7 @@ import asyncio
 import contextlib
 import json
 import threading
+import time
 from importlib import resources
 from pathlib import Path
 from typing import Any, Protocol
@@ -181,4 +182,5 @@ def serve_record(record: Path, host: str, port: int, console: Any) -> None:
     with ViewServer(source, host, port) as server:
         console.print(f"view: {server.url} (replay of {record}); Ctrl-C to stop")
         with contextlib.suppress(KeyboardInterrupt):
-            threading.Event().wait()
+            while True:  # timed: a Ctrl-C the kernel hands to another of our threads is only seen between sleeps
+                time.sleep(0.2)
