@@ -132,12 +132,16 @@ async def land_when_settled(vehicles: Sequence[Vehicle], clock: Callable[[], flo
                 descending[sid] = (v, now + max(height, 0.0) / TOUCHDOWN_SPEED_M_S + TOUCHDOWN_GRACE_S)
         if descents is not None:
             for sid, (v, due) in descending.items():
-                if _pushed_off(v.state, no_pausing):
+                offset, ned = hover_offset(v.state), v.state.ned
+                off = None  # how far off its point, where it is high enough to hover and there is time to wait
+                if offset is not None and ned is not None and -ned[2] > DRIFT_FLOOR_M and not no_pausing:
+                    off = offset[0]
+                if off is not None and off > DRIFT_PAUSE_M:
                     if sid not in paused:
                         paused[sid] = now
                         descents.pause_descent(sid, True)
-                        feed.event("descent_paused", sysid=sid, offset_m=round(hover_offset(v.state)[0], 3))
-                elif sid in paused and _back_on(v.state, no_pausing):
+                        feed.event("descent_paused", sysid=sid, offset_m=round(off, 3))
+                elif sid in paused and (off is None or off <= DRIFT_RESUME_M):
                     descending[sid] = (v, due + now - paused.pop(sid))  # what it has not sunk is still to come
                     descents.pause_descent(sid, False)
         down = [sid for sid, (v, due) in descending.items()
@@ -148,20 +152,6 @@ async def land_when_settled(vehicles: Sequence[Vehicle], clock: Callable[[], flo
         if not waiting and not descending:
             return
         await asyncio.sleep(0.05)
-
-
-def _pushed_off(state: VehicleState, no_pausing: bool) -> bool:
-    """Off its point by more than `DRIFT_PAUSE_M` high enough to hover, while there is time to wait."""
-    offset = hover_offset(state)
-    return (not no_pausing and offset is not None and offset[0] > DRIFT_PAUSE_M and state.ned is not None
-            and -state.ned[2] > DRIFT_FLOOR_M)
-
-
-def _back_on(state: VehicleState, no_pausing: bool) -> bool:
-    """Back within `DRIFT_RESUME_M` of its point, or out of time or height to wait in."""
-    offset = hover_offset(state)
-    return (no_pausing or offset is None or offset[0] <= DRIFT_RESUME_M or state.ned is None
-            or -state.ned[2] <= DRIFT_FLOOR_M)
 
 
 class Touchdowns:
