@@ -280,6 +280,9 @@ def replay(
     plots: bool = typer.Option(True, help="Draw planned vs flown tracks and the tracking error (PNG)."),
     animate: Optional[Path] = typer.Option(None, help="Also render the formation over time: a .gif or .mp4."),
     fps: float = typer.Option(10.0, help="Frames per second of the animation."),
+    truth: Optional[Path] = typer.Option(None, help="A simulator's ground truth to judge the flight by as well "
+                                                    "(lines 'unix_time instance n e d') [<mission folder>/"
+                                                    "truth.txt.gz if there is one]."),
     fly_again: bool = typer.Option(False, "--fly", help="Fly the record's setpoints again on --fleet."),
     fleet: Optional[Path] = typer.Option(None, help="With --fly: the fleet to fly on [built-in fake fleet]."),
     missions: Path = typer.Option(Path("missions"), help="With --fly: folder for the new mission record."),
@@ -310,7 +313,7 @@ def replay(
         result = refly_record(record, fleet, missions=missions, options=flight, live=live, console=console,
                               view=address if view else None)
         raise typer.Exit(result.exit_code)
-    replay_report(record, out=out, plots=plots, animation=animate, fps=fps, console=console)
+    replay_report(record, out=out, plots=plots, animation=animate, fps=fps, console=console, truth=truth)
 
 
 # The ClickException base of the click that typer parses with: the click package up to typer 0.25,

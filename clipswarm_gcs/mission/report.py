@@ -4,6 +4,8 @@
   closest pairs and lights, then plots and an animation.
 - `errors_table`, `print_errors`: the per-vehicle tracking errors as a table, and the line naming
   the vehicles past the plan's tracking allowance (also after a flight).
+- `print_truth`: the same from a simulator's ground truth beside the record (`mission.truth`), with
+  how far PX4's estimate was off it.
 - `plot_record`: planned vs flown tracks (in the show plane and seen from above) and the
   tracking error over time, as PNG files.
 - `animate_record`: the formation over time (GIF with pillow, MP4 with ffmpeg), the vehicles
@@ -28,17 +30,18 @@ from clipswarm_gcs.mission.analysis import (ClosestPair, TrackingError, closest_
                                             lights_flown, lights_shown, plan_times, require_plan, touchdowns,
                                             tracking_allowance, tracking_errors, vehicle_errors)
 from clipswarm_gcs.mission.record import TOLD_EVENTS, MissionRecord
+from clipswarm_gcs.mission.truth import estimate_errors, load_truth, true_touchdowns, truth_beside, with_truth
 from clipswarm_gcs.planning.types import Plan
 
 
 def errors_table(errors: list[TrackingError], names: dict[int, str], landed_at: dict[int, float] | None = None,
-                 allowance: float | None = None) -> Any:
-    """A rich Table of per-vehicle tracking errors, and the touchdown distances from home if given; with the
-    plan's tracking `allowance`, the worst and 99th-percentile errors past it are marked."""
+                 allowance: float | None = None, source: str = "telemetry") -> Any:
+    """A rich Table of per-vehicle tracking errors of positions from `source`, and the touchdown distances from
+    home if given; with the plan's tracking `allowance`, the worst and 99th-percentile errors past it are marked."""
     from rich.table import Table
 
     landed_at = landed_at or {}
-    title = "tracking error (telemetry vs setpoint while following the plan)"
+    title = f"tracking error ({source} vs setpoint while following the plan)"
     if allowance is not None:
         title += f", against the plan's tracking allowance {allowance:g} m"
     table = Table(title=title, header_style="bold")
@@ -68,10 +71,10 @@ def allowance_line(errors: list[TrackingError], names: dict[int, str], allowance
 
 
 def print_errors(console: Any, errors: list[TrackingError], names: dict[int, str],
-                 landed_at: dict[int, float] | None, allowance: float | None) -> None:
+                 landed_at: dict[int, float] | None, allowance: float | None, source: str = "telemetry") -> None:
     """The errors table, then the line naming the vehicles past the allowance if any did: after a flight and
     in a replay alike."""
-    console.print(errors_table(errors, names, landed_at, allowance))
+    console.print(errors_table(errors, names, landed_at, allowance, source))
     past = allowance_line(errors, names, allowance)
     if past:
         console.print(past, style="yellow", highlight=False)
@@ -207,10 +210,33 @@ def animate_record(rec: MissionRecord, out: Path, fps: float = 10.0, speed: floa
     return out
 
 
+def _pair(c: ClosestPair | None, names: dict[int, str], when: str) -> str:
+    return "-" if c is None else (f"{c.distance_m:.2f} m ({names.get(c.sysids[0])} & {names.get(c.sysids[1])} "
+                                  f"at {when} {c.t:.1f} s)")
+
+
+def print_truth(console: Any, rec: MissionRecord, path: Path, names: dict[int, str]) -> None:
+    """The tracking table and closest pair again from the simulator's ground truth at `path`, and how far
+    PX4's estimate, which the ground station flew by, was from it."""
+    truth = load_truth(path, rec)
+    true = with_truth(rec, truth)
+    print_errors(console, tracking_errors(true), names, true_touchdowns(rec, truth), tracking_allowance(rec),
+                 source=f"ground truth of {path.name}")
+    off = estimate_errors(rec, truth)
+    if off:
+        worst = max(off, key=lambda sid: off[sid][1])
+        console.print(f"estimate off the truth in the air: mean {min(m for m, _ in off.values()):.2f}-"
+                      f"{max(m for m, _ in off.values()):.2f} m a vehicle, worst {off[worst][1]:.2f} m "
+                      f"({names.get(worst, worst)})", highlight=False)
+    console.print(f"closest pair, true: {_pair(closest_flown(true), names, 't')}", highlight=False)
+
+
 def replay_report(path: Path, *, out: Path | None, plots: bool, animation: Path | None, fps: float,
-                  console: Any) -> list[TrackingError]:
-    """`clipswarm-gcs replay`: what the record holds, its tracking errors, plots and animation."""
+                  console: Any, truth: Path | None = None) -> list[TrackingError]:
+    """`clipswarm-gcs replay`: what the record holds, its tracking errors, plots and animation; from the ground
+    truth too, `truth` or the `truth.txt.gz` beside the record."""
     rec = MissionRecord.load(path)
+    truth = truth or truth_beside(rec)
     for note in rec.notes:
         console.print(f"note: {note}; replaying up to the cut", style="yellow")
     outcome = rec.end["outcome"] if rec.end else "unknown (record cut off)"
@@ -233,14 +259,11 @@ def replay_report(path: Path, *, out: Path | None, plots: bool, animation: Path 
                       f"({', '.join(colours)})", highlight=False)
     if rec.plan:
         plan = Plan.from_dict(rec.plan)
-
-        def pair(c: ClosestPair | None, when: str) -> str:
-            return "-" if c is None else (f"{c.distance_m:.2f} m ({names.get(c.sysids[0])} & "
-                                          f"{names.get(c.sysids[1])} at {when} {c.t:.1f} s)")
-
-        console.print(f"closest pair: planned {pair(closest_planned(plan), 'plan t')}, flown "
-                      f"{pair(closest_flown(rec, plan), 't')}; min_separation {plan.limits['min_separation']:g} m",
-                      highlight=False)
+        console.print(f"closest pair: planned {_pair(closest_planned(plan), names, 'plan t')}, flown "
+                      f"{_pair(closest_flown(rec, plan), names, 't')}; min_separation "
+                      f"{plan.limits['min_separation']:g} m", highlight=False)
+    if truth is not None:
+        print_truth(console, rec, truth, names)
     out_dir = out or rec.path.parent / "replay"
     if plots:
         files = plot_record(rec, out_dir)
