@@ -2,65 +2,94 @@
 
     python scripts/tune_landing.py [--seeds 40]
 
-Each seeded vehicle hovers 1.2 m over home (10 s, for its wander to build up), waits to settle
-(`fleet/landing.py`'s radius, speed, hold and timeout), then is flown down at TOUCHDOWN_SPEED_M_S
-by a sinking setpoint, as the fleet flies it, with 0.1 s of latency each way between the ground
-station and the vehicle and setpoints at 20 Hz. "straight" sinks without stopping; "paused"
-stops sinking past DRIFT_PAUSE_M off the point until back within DRIFT_RESUME_M (not below
-DRIFT_FLOOR_M, not from DRIFT_WAIT_S after the settle timeout). Prints the touchdowns' distance from home (mean,
-90th percentile, worst) and the time from the settle's start to the ground. The vehicle model is
-the one the fidelity test holds against PX4 SITL (scripts/fidelity.py).
+Each seeded vehicle hovers 1.2 m over home (10 s, for its wander to build up); then the fleet's own
+`land_when_settled` lands it on a simulated clock: it waits for the vehicle to settle, flies it down
+with the stream's sinking setpoint (`stream.Descent`, 20 Hz, 0.1 s of latency each way between the
+ground station and the vehicle) and pauses the descent while it is pushed off its point. "straight"
+is the same with the pause left out (the setpoint sinks on). Prints the touchdowns' distance from
+home (mean, 90th percentile, worst) and the time from the settle's start to the ground. The vehicle
+model is the one the fidelity test holds against PX4 SITL (scripts/fidelity.py).
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
 import math
 import random
+from types import SimpleNamespace
 
 import numpy as np
 
-from clipswarm_gcs.fleet.landing import (DRIFT_FLOOR_M, DRIFT_PAUSE_M, DRIFT_RESUME_M, DRIFT_WAIT_S, SETTLE_HOLD_S,
-                                         SETTLE_RADIUS_M, SETTLE_SPEED_M_S, SETTLE_TIMEOUT_S, TOUCHDOWN_BELOW_M,
-                                         TOUCHDOWN_SPEED_M_S)
+from clipswarm_gcs.fleet.events import FlightSink
+from clipswarm_gcs.fleet.landing import land_when_settled
+from clipswarm_gcs.fleet.stream import Descent
+from clipswarm_gcs.fleet.vehicle import VehicleState
 from clipswarm_gcs.sitl.fake.dynamics import ControlParams, DelayLine, Multicopter, Target
 
 HOVER_M = 1.2
+HOVER_S = 10.0
 STEP_S = 0.01
 RATE_S = 0.05
 LATENCY_S = 0.1
 
 
-def touchdown(seed: int, paused: bool) -> tuple[float, float]:
+class Hover:
+    """One simulated vehicle on the low hover and the ground station's view of it, on a clock of its own;
+    also the `Descents` that fly it down (straight: never paused)."""
+
+    def __init__(self, seed: int, straight: bool) -> None:
+        self.vehicle = Multicopter(rng=random.Random(seed))
+        self.vehicle.pos = [0.0, 0.0, -HOVER_M]
+        self.state = VehicleState(sysid=1, name="hover", landed="IN_AIR", setpoint=(0.0, 0.0, -HOVER_M))
+        self.straight = straight
+        self.t = self.next_send = 0.0
+        self.descent: Descent | None = None
+        self._line, self._params = DelayLine(LATENCY_S), ControlParams()
+        self._seen: list[tuple[tuple[float, ...], tuple[float, ...]]] = []  # (position, velocity), one a step
+
+    def descend(self, sysid: int, speed_m_s: float, below_m: float) -> bool:
+        self.descent = Descent(0.0, 0.0, -HOVER_M, self.t, speed_m_s, below_m)
+        return True
+
+    def pause_descent(self, sysid: int, paused: bool) -> None:
+        if self.descent is not None and not self.straight:
+            self.descent.pause(self.t, paused)
+
+    async def sleep(self, seconds: float) -> None:
+        """Fly `seconds` on: setpoints at 20 Hz, telemetry seen LATENCY_S late."""
+        end = self.t + seconds
+        while self.t < end - 1e-9:
+            v = self.vehicle
+            self._seen.append((tuple(v.pos), tuple(v.vel)))
+            pos, vel = self._seen[max(0, len(self._seen) - 1 - round(LATENCY_S / STEP_S))]
+            self.state.ned, self.state.vel = pos, vel
+            self.state.landed = "ON_GROUND" if v.on_ground and self.descent is not None else "IN_AIR"
+            if self.t >= self.next_send:
+                self.next_send += RATE_S
+                ned, sink = self.descent.setpoint(self.t) if self.descent else ([0.0, 0.0, -HOVER_M], [0.0] * 3)
+                self._line.push(Target(position=tuple(ned), velocity=tuple(sink), acceleration=(0.0, 0.0, 0.0)), self.t)
+            v.step(STEP_S, self._line.at(self.t), self._params)
+            self.t += STEP_S
+
+
+def touchdown(seed: int, straight: bool) -> tuple[float, float]:
     """(distance from home at touchdown, seconds from the settle's start to the ground) of one vehicle."""
-    vehicle = Multicopter(rng=random.Random(seed))
-    vehicle.pos = [0.0, 0.0, -HOVER_M]
-    line, params = DelayLine(LATENCY_S), ControlParams()
-    seen: list[tuple[float, float, float]] = []  # (north, east, speed) telemetry, one a step
-    t, next_send, depth = 0.0, 0.0, -HOVER_M
-    start, since, descending, stopped = 10.0, None, False, False
-    while not (descending and vehicle.on_ground):
-        seen.append((vehicle.pos[0], vehicle.pos[1], math.sqrt(sum(v * v for v in vehicle.vel))))
-        if t >= next_send:
-            next_send += RATE_S
-            n, e, speed = seen[max(0, len(seen) - 1 - round(LATENCY_S / STEP_S))]
-            off, late = math.hypot(n, e), t - start > SETTLE_TIMEOUT_S
-            if t >= start and not descending:
-                since = (since if since is not None else t) if off <= SETTLE_RADIUS_M and speed <= SETTLE_SPEED_M_S \
-                    else None
-                descending = late or (since is not None and t - since >= SETTLE_HOLD_S)
-            if descending and paused:
-                no_pausing = t - start > SETTLE_TIMEOUT_S + DRIFT_WAIT_S
-                if not no_pausing and off > DRIFT_PAUSE_M and -depth > DRIFT_FLOOR_M:
-                    stopped = True
-                elif no_pausing or off <= DRIFT_RESUME_M:
-                    stopped = False
-            sink = TOUCHDOWN_SPEED_M_S if descending and not (paused and stopped) else 0.0
-            depth = min(depth + sink * RATE_S, TOUCHDOWN_BELOW_M)
-            line.push(Target(position=(0.0, 0.0, depth), velocity=(0.0, 0.0, sink), acceleration=(0.0, 0.0, 0.0)), t)
-        vehicle.step(STEP_S, line.at(t), params)
-        t += STEP_S
-    return math.hypot(vehicle.pos[0], vehicle.pos[1]), t - start
+    hover = Hover(seed, straight)
+
+    async def land() -> None:
+        await hover.sleep(HOVER_S)
+
+        async def handed(ready: list[int]) -> None:  # PX4's Land would take it the rest of the way: sink on
+            return None
+
+        await land_when_settled([SimpleNamespace(sysid=1, state=hover.state)], lambda: hover.t, FlightSink(), handed,
+                                descents=hover, sleep=hover.sleep)
+        while not hover.vehicle.on_ground:
+            await hover.sleep(STEP_S)
+
+    asyncio.run(land())
+    return math.hypot(hover.vehicle.pos[0], hover.vehicle.pos[1]), hover.t - HOVER_S
 
 
 def main() -> None:
@@ -69,10 +98,10 @@ def main() -> None:
     args = parser.parse_args()
     print("| descent | touchdown from home: mean (m) | 90 % (m) | worst (m) | settle to ground: mean (s) |")
     print("|---|---|---|---|---|")
-    for paused in (False, True):
-        runs = np.array([touchdown(seed, paused) for seed in range(args.seeds)])
-        print(f"| {'paused' if paused else 'straight'} | {runs[:, 0].mean():.2f} | {np.percentile(runs[:, 0], 90):.2f} | "
-              f"{runs[:, 0].max():.2f} | {runs[:, 1].mean():.1f} |", flush=True)
+    for straight in (True, False):
+        runs = np.array([touchdown(seed, straight) for seed in range(args.seeds)])
+        print(f"| {'straight' if straight else 'paused'} | {runs[:, 0].mean():.2f} | "
+              f"{np.percentile(runs[:, 0], 90):.2f} | {runs[:, 0].max():.2f} | {runs[:, 1].mean():.1f} |", flush=True)
 
 
 if __name__ == "__main__":

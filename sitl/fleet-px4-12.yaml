@@ -30,12 +30,13 @@ show:
   plane: vertical
   center: [0.0, 10.0]
   altitude: 20.0
-  size: 24.0
+  size: 34.0            # formation points 3 + 2 x 2 = 7 m apart: the shared diamonds need 34 m
   hold: 10.0
 
 limits:
   min_separation: 3.0
-  tracking_allowance: 1.0  # setpoints 3 + 2 x 1 = 5 m apart (homes too)
+  tracking_allowance: 2.0  # true positions: PX4 SITL's were 1.5 m (5) and 2.1 m (12) off the plan, its
+                          # estimate 0.4-1.3 m off the truth (SIH's GPS); `replay` says both
   max_speed_xy: 3.0       # the lag grows with speed: 12 vehicles tracked 0.64 m off at 5 m/s, 0.41 m at 3 (mean model)
   max_speed_up: 2.0
   max_speed_down: 1.5

@@ -4,6 +4,8 @@ way down from it, a vehicle past the tracking allowance, a sysid two autopilots 
 from __future__ import annotations
 
 import asyncio
+import sys
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -162,8 +164,9 @@ class Descending:
         self.descended: list[tuple[int, float, float, float]] = []
         self.paused: list[tuple[int, bool, float]] = []
 
-    def descend(self, sysid: int, speed_m_s: float, below_m: float) -> None:
+    def descend(self, sysid: int, speed_m_s: float, below_m: float) -> bool:
         self.descended.append((sysid, speed_m_s, below_m, self.now[0]))
+        return True
 
     def pause_descent(self, sysid: int, paused: bool) -> None:
         self.paused.append((sysid, paused, self.now[0]))
@@ -191,6 +194,31 @@ def test_a_descent_pauses_while_the_vehicle_is_pushed_off_its_point_and_lands_la
     due = began + 1.2 / TOUCHDOWN_SPEED_M_S + TOUCHDOWN_GRACE_S + 2.0
     [(sid, at)] = landed
     assert sid == 1 and due <= at < due + 0.25  # the first step of the wait at or after it
+
+
+class CannotDescend(Descending):
+    """Descents that decline every vehicle, as the stream declines one it never sent a setpoint."""
+
+    def descend(self, sysid: int, speed_m_s: float, below_m: float) -> bool:
+        super().descend(sysid, speed_m_s, below_m)
+        return False
+
+
+def test_a_vehicle_that_cannot_be_flown_down_goes_to_land_at_once_and_is_never_paused():
+    now = [0.0]
+    v = SimpleNamespace(sysid=1, state=state((0.05, 0.0, -1.2), (0.0, 0.0, 0.0), (0.0, 0.0, -1.2)))
+    v.state.landed = "IN_AIR"
+    descents, landed = CannotDescend(now), []
+
+    async def land(ready: list[int]) -> None:
+        landed.extend((sid, now[0]) for sid in ready)
+        now[0] = round(now[0] + 0.25, 2)
+        v.state.ned = (DRIFT_PAUSE_M + 0.2, 0.0, -1.2)  # pushed off once settled: no descent of its own to pause
+
+    asyncio.run(land_when_settled([v], lambda: now[0], Heard(), land, timeout_s=30.0, descents=descents))
+    [(_, _, _, asked)] = descents.descended
+    assert landed == [(1, asked)] and descents.paused == []
+    assert v.state.status.name != "LANDING"  # whoever sends PX4's Land says so
 
 
 def test_each_settled_vehicle_is_flown_down_and_handed_to_land_once_on_the_ground():
@@ -223,3 +251,16 @@ def test_each_settled_vehicle_is_flown_down_and_handed_to_land_once_on_the_groun
     assert landed[1][0] == 2 and landed[1][1] >= sinks_at + 1.2 / TOUCHDOWN_SPEED_M_S + TOUCHDOWN_GRACE_S
     settled = {sid: d["settled"] for what, sid, d in heard.events if what == "settled"}
     assert settled == {1: True, 2: False}
+
+
+def test_the_landing_tuner_lands_its_simulated_hovers_with_the_fleets_own_rule():
+    """scripts/tune_landing.py drives `land_when_settled` itself on a simulated clock: its paused descents
+    are the rule's (a push off the point stops the sinking), not a copy of it."""
+    sys.path.insert(0, str(Path(__file__).parents[1] / "scripts"))
+    import tune_landing
+
+    runs = {straight: [tune_landing.touchdown(seed, straight) for seed in range(6)] for straight in (True, False)}
+    for straight, landed in runs.items():
+        assert all(0.0 <= d < 1.0 and 1.5 < s < 30.0 for d, s in landed), (straight, landed)
+    assert sum(s for _, s in runs[False]) > sum(s for _, s in runs[True])  # a paused descent takes longer
+    assert runs[False] != runs[True]

@@ -51,11 +51,13 @@ TOUCHDOWN_BELOW_M = 0.5
 """How far under the ground the descending setpoint goes on to, so that the thrust winds down."""
 TOUCHDOWN_GRACE_S = 3.0
 """How long after the descent should have reached the ground PX4's Land takes over anyway."""
+STEP_S = 0.05
+"""How often the wait looks at the vehicles: every setpoint tick at 20 Hz."""
 DRIFT_PAUSE_M = 0.3
 """How far off its point (horizontally) a descending vehicle stops sinking. On the fake with wander
 (`scripts/tune_landing.py`: 40 seeded hovers at 1.2 m), pausing past 0.3 m and sinking on within
-0.2 m touched down 0.20 m from home (mean; 90 % within 0.32 m, all within 0.41 m) against 0.29 m
-(0.52 m, 0.79 m) sinking straight down, for 1.6 s more from the settle's start to the ground."""
+0.2 m touched down 0.21 m from home (mean; 90 % within 0.35 m, all within 0.46 m) against 0.30 m
+(0.51 m, 0.81 m) sinking straight down, for 1.5 s more from the settle's start to the ground."""
 DRIFT_RESUME_M = 0.2
 """How near its point a paused vehicle has to come back to sink on."""
 DRIFT_FLOOR_M = 0.2
@@ -69,7 +71,9 @@ down at the timeout, and touches down nearer home waiting on the way for a momen
 class Descents(Protocol):
     """What flies vehicles down to the ground (`stream.SetpointStream`)."""
 
-    def descend(self, sysid: int, speed_m_s: float, below_m: float) -> None: ...
+    def descend(self, sysid: int, speed_m_s: float, below_m: float) -> bool:
+        """Start flying it down; False if it cannot be (it has no setpoint to sink from)."""
+        ...
 
     def pause_descent(self, sysid: int, paused: bool) -> None: ...
 
@@ -100,18 +104,21 @@ class Settling:
 
 async def land_when_settled(vehicles: Sequence[Vehicle], clock: Callable[[], float], feed: FlightSink,
                             land: Callable[[list[int]], Awaitable[None]], check: Callable[[], None] = lambda: None,
-                            timeout_s: float = SETTLE_TIMEOUT_S, descents: Descents | None = None) -> None:
+                            timeout_s: float = SETTLE_TIMEOUT_S, descents: Descents | None = None,
+                            sleep: Callable[[float], Awaitable[object]] = asyncio.sleep) -> None:
     """Fly each vehicle down to the ground (`descents`) as soon as it has settled on its setpoint, the
     rest at the timeout, pausing its descent while it is pushed off its point, and hand it to `land`
-    (sysids) once on the ground (or once its descent is overdue); without `descents`, hand it to `land`
-    at once. Tell the feed of each one. `land` is awaited on every step, with the vehicles that got
-    down since the last (often none), so that it can look after others meanwhile; `check` runs on
-    every step too (the flight's fault check: it may raise to stop the wait)."""
+    (sysids) once on the ground (or once its descent is overdue); without `descents`, or if it cannot
+    fly one down, hand it to `land` at once. Tell the feed of each one. `land` is awaited on every step,
+    with the vehicles that got down since the last (often none), so that it can look after others
+    meanwhile; `check` runs on every step too (the flight's fault check: it may raise to stop the wait).
+    Steps are `sleep(STEP_S)` apart (`scripts/tune_landing.py` passes a simulation's)."""
     rule = Settling()
     start = clock()
     waiting = {v.sysid: v for v in vehicles}
     descending: dict[int, tuple[Vehicle, float]] = {}  # sysid -> (vehicle, when it is due on the ground)
     paused: dict[int, float] = {}  # sysid -> since when its descent has been paused
+    flown_down: set[int] = set()  # those `descents` flies down (the rest go to `land` at once)
     while True:
         check()
         now = clock()
@@ -123,15 +130,17 @@ async def land_when_settled(vehicles: Sequence[Vehicle], clock: Callable[[], flo
                 del waiting[sid]
                 feed.event("settled", sysid=sid, settled=not timed_out, waited_s=round(now - start, 2),
                            offset_m=None if offset is None else round(offset[0], 3))
-                if descents is None:
-                    descending[sid] = (v, now)
+                if descents is None or not descents.descend(sid, TOUCHDOWN_SPEED_M_S, TOUCHDOWN_BELOW_M):
+                    descending[sid] = (v, now)  # to `land` at once: PX4's Land brings it down from where it is
                     continue
-                height = -v.state.ned[2] if v.state.ned is not None else 0.0
-                descents.descend(sid, TOUCHDOWN_SPEED_M_S, TOUCHDOWN_BELOW_M)
                 v.state.status = Status.LANDING
+                height = -v.state.ned[2] if v.state.ned is not None else 0.0
                 descending[sid] = (v, now + max(height, 0.0) / TOUCHDOWN_SPEED_M_S + TOUCHDOWN_GRACE_S)
+                flown_down.add(sid)
         if descents is not None:
             for sid, (v, due) in descending.items():
+                if sid not in flown_down:
+                    continue
                 offset, ned = hover_offset(v.state), v.state.ned
                 off = None  # how far off its point, where it is high enough to hover and there is time to wait
                 if offset is not None and ned is not None and -ned[2] > DRIFT_FLOOR_M and not no_pausing:
@@ -151,7 +160,7 @@ async def land_when_settled(vehicles: Sequence[Vehicle], clock: Callable[[], flo
         await land(down)
         if not waiting and not descending:
             return
-        await asyncio.sleep(0.05)
+        await sleep(STEP_S)
 
 
 class Touchdowns:

@@ -143,9 +143,9 @@ _STILL = [0.0, 0.0, 0.0]
 
 
 @dataclass
-class _Descent:
+class Descent:
     """A setpoint sinking from (n, e, d) since `since` at `speed` m/s to `below` m under the ground, or
-    paused at d."""
+    paused at d: how a vehicle is flown down to the ground (`SetpointStream.descend`)."""
 
     n: float
     e: float
@@ -157,6 +157,15 @@ class _Descent:
 
     def depth(self, now: float) -> float:
         return self.d if self.paused else min(self.d + self.speed * (now - self.since), self.below)
+
+    def setpoint(self, now: float) -> tuple[list[float], list[float]]:
+        """(position, velocity) to send at `now`: still sinking, with a downward velocity, past the ground."""
+        return [self.n, self.e, self.depth(now)], [0.0, 0.0, 0.0 if self.paused else self.speed]
+
+    def pause(self, now: float, paused: bool) -> None:
+        """Stop sinking where it is now, or sink on from there."""
+        if paused != self.paused:
+            self.d, self.since, self.paused = self.depth(now), now, paused
 
 
 class SetpointStream:
@@ -184,7 +193,7 @@ class SetpointStream:
         self._lights = lights
         self.plan_clock = PlanClock(path.start)
         self._holds: dict[int, Sequence[float]] = {}
-        self._descents: dict[int, _Descent] = {}
+        self._descents: dict[int, Descent] = {}
         self._following: set[int] = set()
         self.ticks = 0
         self.late_ticks = 0
@@ -210,25 +219,26 @@ class SetpointStream:
         self._descents.pop(sysid, None)
         self._holds[sysid] = ned
 
-    def descend(self, sysid: int, speed_m_s: float, below_m: float) -> None:
+    def descend(self, sysid: int, speed_m_s: float, below_m: float) -> bool:
         """Fly a vehicle straight down from its setpoint at `speed_m_s`, on to `below_m` under the
         ground: the position loop keeps it over the point all the way, and a setpoint that goes on
-        sinking with a downward velocity is what PX4's land detector takes for a landing."""
+        sinking with a downward velocity is what PX4's land detector takes for a landing. False (and
+        nothing done) for a vehicle that has had no setpoint: there is no point to keep it over."""
         state = self._by_sysid[sysid].state
         if state.setpoint is None:
-            return
+            return False
         n, e, d = state.setpoint
         self._following.discard(sysid)
         self._holds.pop(sysid, None)
-        self._descents[sysid] = _Descent(n, e, d, self._clock(), speed_m_s, below_m)
+        self._descents[sysid] = Descent(n, e, d, self._clock(), speed_m_s, below_m)
+        return True
 
     def pause_descent(self, sysid: int, paused: bool) -> None:
         """Stop a descending vehicle's setpoint sinking (`paused`: it has drifted off its point, and
         would touch down there) or let it sink on."""
         descent = self._descents.get(sysid)
-        if descent is not None and descent.paused != paused:
-            now = self._clock()
-            descent.d, descent.since, descent.paused = descent.depth(now), now, paused
+        if descent is not None:
+            descent.pause(self._clock(), paused)
 
     def release(self, sysid: int) -> None:
         """Stop streaming to a vehicle (a PX4 mode flies it now): it has no setpoint to be off from."""
@@ -274,9 +284,7 @@ class SetpointStream:
                 ned, vv, aa, tp = self._holds[sid], _STILL, _STILL, math.nan
                 meant = ned
             elif sid in self._descents:
-                descent = self._descents[sid]
-                sink = 0.0 if descent.paused else descent.speed
-                ned, vv, aa, tp = [descent.n, descent.e, descent.depth(now)], [0.0, 0.0, sink], _STILL, math.nan
+                (ned, vv), aa, tp = self._descents[sid].setpoint(now), _STILL, math.nan
                 meant = ned  # it is meant to sink: no tracking error to speak of once down
             else:
                 continue
