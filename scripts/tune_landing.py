@@ -54,7 +54,7 @@ class Hover:
 
     def pause_descent(self, sysid: int, paused: bool) -> None:
         if self.descent is not None and not self.straight:
-            self.descent.pause(self.t, paused)
+            self.descent.pause(self.t, paused, self.state.ned[2])
 
     async def sleep(self, seconds: float) -> None:
         """Fly `seconds` on: setpoints at 20 Hz, telemetry seen LATENCY_S late."""

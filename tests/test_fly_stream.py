@@ -10,7 +10,7 @@ import pytest
 from clipswarm_gcs.fleet_file import FleetConfig
 from clipswarm_gcs.fleet.manager import check_flyable
 from clipswarm_gcs.fleet.events import FlightSink
-from clipswarm_gcs.fleet.stream import PlanClock, PlanPath, SetpointStream
+from clipswarm_gcs.fleet.stream import Descent, PlanClock, PlanPath, SetpointStream
 from clipswarm_gcs.fleet.vehicle import VehicleState
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.types import Formation
@@ -221,3 +221,16 @@ def test_a_record_sent_ahead_is_measured_from_the_plan_at_its_plan_times(path):
         meant = references(rec, sid, rows)
         np.testing.assert_allclose(meant[0, 1:], expected, atol=1e-9)
         assert meant[1, 1:].tolist() == [1.0, 2.0, -3.0]  # a hold is where it was meant to be
+
+
+def test_a_paused_descent_holds_the_vehicle_where_it_is_not_at_the_setpoint_below_it():
+    descent = Descent(1.0, 2.0, -1.2, since=0.0, speed=0.7, below=0.5)
+    assert descent.setpoint(1.0) == ([1.0, 2.0, pytest.approx(-0.5)], [0.0, 0.0, 0.7])
+    descent.pause(1.0, True, vehicle_d=-0.8)  # the vehicle lags 0.3 m above its sinking setpoint
+    assert descent.setpoint(2.0) == ([1.0, 2.0, -0.8], [0.0, 0.0, 0.0])
+    descent.pause(3.0, False)
+    assert descent.setpoint(3.5)[0][2] == pytest.approx(-0.8 + 0.35)
+    low = Descent(0.0, 0.0, -1.2, since=0.0, speed=0.7, below=0.5)
+    low.pause(1.0, True, vehicle_d=-0.3)  # below its setpoint (pushed down): held at the setpoint, not lower
+    assert low.setpoint(1.5)[0][2] == pytest.approx(-0.5)
+    assert low.setpoint(9.0)[0][2] == pytest.approx(-0.5)

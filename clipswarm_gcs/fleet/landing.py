@@ -56,8 +56,11 @@ STEP_S = 0.05
 DRIFT_PAUSE_M = 0.3
 """How far off its point (horizontally) a descending vehicle stops sinking. On the fake with wander
 (`scripts/tune_landing.py`: 40 seeded hovers at 1.2 m), pausing past 0.3 m and sinking on within
-0.2 m touched down 0.21 m from home (mean; 90 % within 0.35 m, all within 0.46 m) against 0.30 m
-(0.51 m, 0.81 m) sinking straight down, for 1.5 s more from the settle's start to the ground."""
+0.2 m touched down 0.21 m from home (mean; 90 % within 0.33 m, all within 0.38 m) against 0.30 m
+(0.51 m, 0.81 m) sinking straight down, for 1.9 s more from the settle's start to the ground. A pause
+holds the vehicle where it is, not at its setpoint, which it follows some tenths of a metre above
+(held there, it sank on: 0.46 m at worst). Of 0.2-0.3 m to pause, 0.1-0.2 m to sink on and a floor
+of 0.1-0.2 m, these touched down nearest."""
 DRIFT_RESUME_M = 0.2
 """How near its point a paused vehicle has to come back to sink on."""
 DRIFT_FLOOR_M = 0.2

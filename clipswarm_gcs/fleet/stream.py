@@ -162,10 +162,14 @@ class Descent:
         """(position, velocity) to send at `now`: still sinking, with a downward velocity, past the ground."""
         return [self.n, self.e, self.depth(now)], [0.0, 0.0, 0.0 if self.paused else self.speed]
 
-    def pause(self, now: float, paused: bool) -> None:
-        """Stop sinking where it is now, or sink on from there."""
+    def pause(self, now: float, paused: bool, vehicle_d: float | None = None) -> None:
+        """Stop sinking, or sink on from where it stopped. A vehicle follows its sinking setpoint some tenths
+        of a metre above it, so a pause holds it at the higher of the two (`vehicle_d`: its own down
+        position): held at the setpoint, it would sink on to it."""
         if paused != self.paused:
-            self.d, self.since, self.paused = self.depth(now), now, paused
+            d = self.depth(now)
+            self.d = min(d, vehicle_d) if paused and vehicle_d is not None else d
+            self.since, self.paused = now, paused
 
 
 class SetpointStream:
@@ -236,9 +240,9 @@ class SetpointStream:
     def pause_descent(self, sysid: int, paused: bool) -> None:
         """Stop a descending vehicle's setpoint sinking (`paused`: it has drifted off its point, and
         would touch down there) or let it sink on."""
-        descent = self._descents.get(sysid)
+        descent, ned = self._descents.get(sysid), self._by_sysid[sysid].state.ned
         if descent is not None:
-            descent.pause(self._clock(), paused)
+            descent.pause(self._clock(), paused, None if ned is None else ned[2])
 
     def release(self, sysid: int) -> None:
         """Stop streaming to a vehicle (a PX4 mode flies it now): it has no setpoint to be off from."""
