@@ -248,11 +248,11 @@ def _region(px: np.ndarray, fixed: np.ndarray, size: int,
         outlines = [fixed[_hull_loop(px)]]
         cv2.fillPoly(region, outlines, 1, shift=4)
         return region, outlines
-    triangles, edges = complex_
+    triangles, edges = complex_  # drawn as (k, 3 or 2, 2) arrays: OpenCV takes one as k polygons, with no lists
     if len(triangles):
-        cv2.fillPoly(region, list(fixed[triangles]), 1, shift=4)
+        cv2.fillPoly(region, fixed[triangles], 1, shift=4)
     if len(edges):
-        cv2.polylines(region, list(fixed[edges]), False, 1, 1, shift=4)
+        cv2.polylines(region, fixed[edges], False, 1, 1, shift=4)
     contours, _ = cv2.findContours(region, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     cv2.drawContours(region, contours, -1, 1, cv2.FILLED)
     return region, [c.reshape(-1, 2) * 16 for c in contours]

@@ -28,7 +28,6 @@ from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.formation.evaluate import Evaluator
 from clipswarm_gcs.formation.methods import SearchMethod, make_method
 from clipswarm_gcs.formation.params import SearchParams
-from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers import Differentiable, Scorer
 from clipswarm_gcs.formation.types import CANVAS, Formation
 
@@ -153,7 +152,6 @@ def search(prompt: str, scorer: Scorer, params: SearchParams = SearchParams(), s
     scorer.set_prompt(prompt)
     rng = np.random.default_rng(seed)
     evaluate = Evaluator(scorer, params.contour, params.drawing, params.batch_size)
-    geometry = Drawer(scorer.image_size, params.contour)
     slope = None
     if isinstance(scorer, Differentiable):
         from clipswarm_gcs.formation.slope import Slope  # torch, which such a scorer has loaded already
@@ -183,7 +181,8 @@ def search(prompt: str, scorer: Scorer, params: SearchParams = SearchParams(), s
                 break
             if slope is not None:
                 slope.limit = budget - evaluations - 1  # one drawing at least is left to score
-            population = method.next_population(rng, params, population, scores, on_contour, geometry, slope)
+            population = method.next_population(rng, params, population, scores, on_contour, evaluate.drawer,
+                                                    slope)
             population = spread(population, params.spacing)
             if slope is not None:
                 evaluations += slope.take()
