@@ -1,13 +1,13 @@
 """Touchdowns from the low hover on the calibrated fake with its wander: how far from home, by rule.
 
-    python scripts/tune_landing.py [--seeds 40]
+    python scripts/tune_landing.py [--seeds 200] [--first-seed 0]
 
 Each seeded vehicle hovers 1.2 m over home (10 s, for its wander to build up); then the fleet's own
 `land_when_settled` lands it on a simulated clock: it waits for the vehicle to settle, flies it down
 with the stream's sinking setpoint (`stream.Descent`, 20 Hz, 0.1 s of latency each way between the
 ground station and the vehicle) and pauses the descent while it is pushed off its point. "straight"
 is the same with the pause left out (the setpoint sinks on). Prints the touchdowns' distance from
-home (mean, 90th percentile, worst) and the time from the settle's start to the ground. The vehicle
+home (mean, 90th and 99th percentile, worst, how many past 0.5 m) and the time from the settle's start to the ground. The vehicle
 model is the one the fidelity test holds against PX4 SITL (scripts/fidelity.py).
 """
 
@@ -94,14 +94,19 @@ def touchdown(seed: int, straight: bool) -> tuple[float, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=40, help="vehicles (seeded wanders) per rule")
+    parser.add_argument("--seeds", type=int, default=200, help="vehicles (seeded wanders) per rule")
+    parser.add_argument("--first-seed", type=int, default=0, help="the first of their seeds")
     args = parser.parse_args()
-    print("| descent | touchdown from home: mean (m) | 90 % (m) | worst (m) | settle to ground: mean (s) |")
-    print("|---|---|---|---|---|")
+    print("| descent | touchdown from home: mean (m) | 90 % (m) | 99 % (m) | worst (m) | past 0.5 m "
+          "| settle to ground: mean (s) |")
+    print("|---|---|---|---|---|---|---|")
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
     for straight in (True, False):
-        runs = np.array([touchdown(seed, straight) for seed in range(args.seeds)])
-        print(f"| {'straight' if straight else 'paused'} | {runs[:, 0].mean():.2f} | "
-              f"{np.percentile(runs[:, 0], 90):.2f} | {runs[:, 0].max():.2f} | {runs[:, 1].mean():.1f} |", flush=True)
+        runs = np.array([touchdown(seed, straight) for seed in seeds])
+        away = runs[:, 0]
+        print(f"| {'straight' if straight else 'paused'} | {away.mean():.2f} | {np.percentile(away, 90):.2f} | "
+              f"{np.percentile(away, 99):.2f} | {away.max():.2f} | {int((away > 0.5).sum())} of {len(away)} | "
+              f"{runs[:, 1].mean():.1f} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -13,9 +13,9 @@ import pytest
 
 from clipswarm_gcs.fleet.events import FlightSink
 from clipswarm_gcs.fleet.flight_state import FlightState
-from clipswarm_gcs.fleet.landing import (DRIFT_FLOOR_M, DRIFT_PAUSE_M, DRIFT_RESUME_M, DRIFT_WAIT_S, SETTLE_HOLD_S,
-                                         TOUCHDOWN_GRACE_S, TOUCHDOWN_SPEED_M_S, Settling, hover_offset,
-                                         land_when_settled)
+from clipswarm_gcs.fleet.landing import (DRIFT_FLOOR_M, DRIFT_LOOKAHEAD_S, DRIFT_PAUSE_M, DRIFT_RESUME_M,
+                                         DRIFT_WAIT_S, SETTLE_HOLD_S, TOUCHDOWN_GRACE_S, TOUCHDOWN_SPEED_M_S,
+                                         Settling, drift_offset, hover_offset, land_when_settled)
 from clipswarm_gcs.fleet.options import FlightOptions
 from clipswarm_gcs.fleet.separation import SeparationMonitor
 from clipswarm_gcs.fleet.vehicle import VehicleState
@@ -194,6 +194,26 @@ def test_a_descent_pauses_while_the_vehicle_is_pushed_off_its_point_and_lands_la
     due = began + 1.2 / TOUCHDOWN_SPEED_M_S + TOUCHDOWN_GRACE_S + 2.0
     [(sid, at)] = landed
     assert sid == 1 and due <= at < due + 0.25  # the first step of the wait at or after it
+
+
+def test_a_descent_pauses_on_where_its_vehicle_is_heading_not_only_where_it_is():
+    now = [0.0]
+    v = SimpleNamespace(sysid=1, state=state((0.05, 0.0, -1.2), (0.0, 0.0, 0.0), (0.0, 0.0, -1.2)))
+    v.state.landed = "IN_AIR"
+    descents = Descending(now)
+    near = DRIFT_RESUME_M - 0.05  # within reach of sinking on by where it is, but moving off fast
+    heading_off = (DRIFT_PAUSE_M - near + 0.1) / DRIFT_LOOKAHEAD_S
+
+    async def land(ready: list[int]) -> None:
+        now[0] = round(now[0] + 0.25, 2)
+        if now[0] == 1.0:
+            v.state.ned, v.state.vel = (near, 0.0, -1.0), (heading_off, 0.0, 0.3)
+        elif now[0] == 2.0:  # still as near, now coming back
+            v.state.vel = (-heading_off, 0.0, 0.0)
+
+    asyncio.run(land_when_settled([v], lambda: now[0], Heard(), land, timeout_s=30.0, descents=descents))
+    assert drift_offset(v.state) < DRIFT_RESUME_M < near + heading_off * DRIFT_LOOKAHEAD_S
+    assert [(p, t) for _, p, t in descents.paused] == [(True, 1.0), (False, 2.0)]
 
 
 class CannotDescend(Descending):

@@ -10,8 +10,8 @@ once near that point and nearly still for a moment (or after a timeout, since a 
 cannot settle must still come down), is flown on down under offboard, at PX4's own landing speed
 (MPC_LAND_SPEED), by a setpoint that keeps sinking below the ground: its position loop holds it
 over home to the ground, and PX4's land detector (a descent asked for, none made, low thrust)
-then reports it landed. A vehicle pushed off its point on the way down (more than
-`DRIFT_PAUSE_M`) stops sinking until it is back within `DRIFT_RESUME_M`, so that it does not
+then reports it landed. A vehicle pushed off its point on the way down (heading more than
+`DRIFT_PAUSE_M` off) stops sinking until it is back within `DRIFT_RESUME_M`, so that it does not
 touch down where the push left it; near the ground, or `DRIFT_WAIT_S` after the settle timeout,
 it sinks on regardless. Then it is handed to PX4's Land, which on the ground disarms (and which
 lands it from wherever it is should the land detector not have fired in time). Each one goes on
@@ -53,17 +53,23 @@ TOUCHDOWN_GRACE_S = 3.0
 """How long after the descent should have reached the ground PX4's Land takes over anyway."""
 STEP_S = 0.05
 """How often the wait looks at the vehicles: every setpoint tick at 20 Hz."""
-DRIFT_PAUSE_M = 0.3
-"""How far off its point (horizontally) a descending vehicle stops sinking. On the fake with wander
-(`scripts/tune_landing.py`: 40 seeded hovers at 1.2 m), pausing past 0.3 m and sinking on within
-0.2 m touched down 0.21 m from home (mean; 90 % within 0.33 m, all within 0.38 m) against 0.30 m
-(0.51 m, 0.81 m) sinking straight down, for 1.9 s more from the settle's start to the ground. A pause
-holds the vehicle where it is, not at its setpoint, which it follows some tenths of a metre above
-(held there, it sank on: 0.46 m at worst). Of 0.2-0.3 m to pause, 0.1-0.2 m to sink on and a floor
-of 0.1-0.2 m, these touched down nearest."""
-DRIFT_RESUME_M = 0.2
-"""How near its point a paused vehicle has to come back to sink on."""
-DRIFT_FLOOR_M = 0.2
+DRIFT_PAUSE_M = 0.35
+"""How far off its point (horizontally) a descending vehicle stops sinking, judged where it will be
+`DRIFT_LOOKAHEAD_S` on. On the fake with wander (`scripts/tune_landing.py --first-seed 200 --seeds
+600`: seeded hovers at 1.2 m, seeds the rule was not chosen on), pausing past 0.35 m, sinking on
+within 0.25 m, looking 0.5 s ahead and pausing down to 0.1 m of height touched down 0.19 m from home
+(mean; 90 % within 0.30 m, 99 % within 0.42 m, 1 of 600 past 0.5 m) against 0.22 m (0.34 m, 0.51 m,
+7 of 600) for 0.3 m / 0.2 m / 0.2 m on the position alone, and 0.29 m (0.50 m, 0.65 m, 62 of 600)
+sinking straight down; 6.7 s from the settle's start to the ground against 4.8 s. A pause holds the
+vehicle where it is, not at its setpoint, which it follows some tenths of a metre above (held
+there, it sank on)."""
+DRIFT_LOOKAHEAD_S = 0.5
+"""How far ahead a descent judges where its vehicle is drifting: at 0.7 m/s down and 0.2-0.3 m/s of
+push, read on the position alone the last half metre is sunk before the pause can answer (the
+telemetry and the setpoint are each some 0.1 s late)."""
+DRIFT_RESUME_M = 0.25
+"""How near its point a paused vehicle has to come back (where it is heading) to sink on."""
+DRIFT_FLOOR_M = 0.1
 """Height under which a vehicle sinks on however far off: too near the ground to hover."""
 DRIFT_WAIT_S = 15.0
 """How long after the settle timeout a descent may still pause: a vehicle that could not settle starts
@@ -87,6 +93,15 @@ def hover_offset(state: VehicleState) -> tuple[float, float] | None:
         return None
     return (math.hypot(state.ned[0] - state.setpoint[0], state.ned[1] - state.setpoint[1]),
             math.sqrt(sum(v * v for v in state.vel)))
+
+
+def drift_offset(state: VehicleState) -> float | None:
+    """Horizontal distance from the setpoint of where the vehicle will be `DRIFT_LOOKAHEAD_S` on at its
+    present velocity; None without position, velocity and setpoint."""
+    if state.ned is None or state.vel is None or state.setpoint is None:
+        return None
+    return math.hypot(state.ned[0] + state.vel[0] * DRIFT_LOOKAHEAD_S - state.setpoint[0],
+                      state.ned[1] + state.vel[1] * DRIFT_LOOKAHEAD_S - state.setpoint[1])
 
 
 class Settling:
@@ -144,10 +159,10 @@ async def land_when_settled(vehicles: Sequence[Vehicle], clock: Callable[[], flo
             for sid, (v, due) in descending.items():
                 if sid not in flown_down:
                     continue
-                offset, ned = hover_offset(v.state), v.state.ned
+                ned = v.state.ned
                 off = None  # how far off its point, where it is high enough to hover and there is time to wait
-                if offset is not None and ned is not None and -ned[2] > DRIFT_FLOOR_M and not no_pausing:
-                    off = offset[0]
+                if ned is not None and -ned[2] > DRIFT_FLOOR_M and not no_pausing:
+                    off = drift_offset(v.state)
                 if off is not None and off > DRIFT_PAUSE_M:
                     if sid not in paused:
                         paused[sid] = now
