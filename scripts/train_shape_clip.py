@@ -20,15 +20,9 @@ the search's drawings, and the words the two vocabularies share keep their rows.
 
 `--rounds` then hardens the model against the search, as version 7 was: each
 round runs short race searches with the current model (the paper's prompts and
-random classes; half of them drawn as contours, half as lights), lets the judge
-label their winners, and trains on fresh drawings plus every winner mined so
-far. Each winner also gives a pair: its outline lit evenly (`layout.outline_layout`,
-what `--layout outline` keeps) against the winner itself, and the round asks the
-run-time score (the prompt's cosine minus the soft maximum over its rivals', as
-`BundledScorer` scores) to put the even one at least `PAIR_MARGIN` higher: the
-search finds uneven lights that the model rates above the same outline lit
-evenly, and this is what it unlearns. `--resume DIR` starts from a checkpoint of
-this script and runs only the rounds.
+random classes), lets the judge label their winners, and trains on fresh
+drawings plus every winner mined so far. `--resume DIR` starts from a checkpoint
+of this script and runs only the rounds.
 
 The checkpoint is written into `--out` (the package's models/) every
 `--save-every` steps and at the end, with the library's classes, phrases and
@@ -42,7 +36,6 @@ import copy
 import json
 import math
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -61,47 +54,6 @@ VERSION = 8
 MEAN = (1.0, 1.0, 1.0)  # white paper -> 0
 STD = (0.5, 0.5, 0.5)
 ANCHOR_SCALE = 20.0
-PAIR_MARGIN = 0.03
-"""How much higher the even layout of a mined winner's outline should score than the winner: above the
-0.02 that `polish.KEEP_TOLERANCE` allows the even one to fall short."""
-PAIRS_A_STEP = 16
-
-
-@dataclass
-class Pairs:
-    """Mined winners beside their outlines lit evenly, drawn alike, with the captions the scorer scored them by."""
-
-    even: list[np.ndarray] = field(default_factory=list)  # (s, s) uint8 drawings
-    found: list[np.ndarray] = field(default_factory=list)
-    captions: list[list[str]] = field(default_factory=list)  # the prompt, then its rivals as the scorer words them
-
-    def extend(self, other: "Pairs") -> None:
-        self.even += other.even
-        self.found += other.found
-        self.captions += other.captions
-
-
-def run_scores(model, tok, images: torch.Tensor, captions: list[list[str]]) -> torch.Tensor:
-    """The bundled scorer's score of each image with its own captions: cos(prompt) - T logsumexp(cos(rivals) / T)."""
-    counts = [len(c) for c in captions]
-    txt = F.normalize(model.encode_text(tok([c for cs in captions for c in cs])), dim=-1)
-    img = F.normalize(model.encode_image(to_input(images)), dim=-1)
-    temperature = (1.0 / model.logit_scale.exp().clamp(max=100)).detach()  # the pairs rank; they set no scale
-    out, at = [], 0
-    for i, k in enumerate(counts):
-        cos = txt[at:at + k] @ img[i]
-        out.append(cos[0] - temperature * torch.logsumexp(cos[1:] / temperature, 0))
-        at += k
-    return torch.stack(out)
-
-
-def pair_loss(model, tok, pairs: Pairs, rng: np.random.Generator) -> torch.Tensor:
-    """Hinge on the run-time score: each even layout at least PAIR_MARGIN above its winner."""
-    pick = rng.integers(len(pairs.captions), size=min(PAIRS_A_STEP, len(pairs.captions)))
-    caps = [pairs.captions[i] for i in pick]
-    even = run_scores(model, tok, torch.from_numpy(np.stack([pairs.even[i] for i in pick])), caps)
-    found = run_scores(model, tok, torch.from_numpy(np.stack([pairs.found[i] for i in pick])), caps)
-    return F.relu(PAIR_MARGIN - (even - found)).mean()
 
 
 def model_config(vocab_size: int) -> dict:
@@ -260,10 +212,9 @@ def main() -> None:
     t0 = time.time()
 
     def run(steps: int, lr: float, tag: str, stream_seed: int,
-            extra: tuple[np.ndarray, np.ndarray] | None = None, pairs: Pairs | None = None) -> None:
+            extra: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """One schedule (warm-up, cosine decay) with a fresh optimiser and data stream; `extra` (mined
-        drawings and their targets) joins every batch, and `pairs` (mined winners and their even layouts)
-        add their hinge to every step's loss."""
+        drawings and their targets) joins every batch."""
         rng = np.random.default_rng(stream_seed)
         loader = iter(torch.utils.data.DataLoader(Stream(stream_seed, args.batch // 2), batch_size=None,
                                                   num_workers=args.workers, prefetch_factor=4))
@@ -287,8 +238,6 @@ def main() -> None:
                 ex, ey = torch.from_numpy(extra[0][pick]), torch.from_numpy(extra[1][pick])
                 x, y, m = torch.cat([x, ex]), torch.cat([y, ey]), torch.cat([m, ey.argmax(1)])
             loss = loss_fn(model, anchors, tok, caps, x, y, m, rng, args.extra_classes)
-            if pairs is not None and pairs.captions:
-                loss = loss + pair_loss(model, tok, pairs, rng)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
@@ -306,18 +255,10 @@ def main() -> None:
     rng = np.random.default_rng(args.seed + 7)
     mined_x = np.zeros((0, IMAGE_SIZE, IMAGE_SIZE), np.uint8)
     mined_t = np.zeros((0, len(names)), np.float32)
-    pairs = Pairs()
     for r in range(1, args.rounds + 1):
-        x, t, p = mine(model, config, outlines, held_data.judge, names, rng, args)
-        if p.captions:  # the round's fresh pairs, before it trains on them: how often the even one would be kept
-            with torch.no_grad():
-                gap = (run_scores(model, tok, torch.from_numpy(np.stack(p.even)), p.captions)
-                       - run_scores(model, tok, torch.from_numpy(np.stack(p.found)), p.captions))
-            print(f"round{r}: {len(p.captions)} new pairs, the even layout within 0.02 of its winner in "
-                  f"{float((gap >= -0.02).float().mean()):.0%}, median gap {float(gap.median()):+.3f}", flush=True)
+        x, t = mine(model, config, outlines, held_data.judge, names, rng, args)
         mined_x, mined_t = np.concatenate([mined_x, x]), np.concatenate([mined_t, t])
-        pairs.extend(p)
-        run(args.round_steps, args.lr * 0.3, f"round{r}", args.seed + 100 * (r + 1), (mined_x, mined_t), pairs)
+        run(args.round_steps, args.lr * 0.3, f"round{r}", args.seed + 100 * (r + 1), (mined_x, mined_t))
     print(f"done in {(time.time() - t0) / 60:.1f} min; wrote {args.out}")
 
 
@@ -326,45 +267,31 @@ MINE_PROMPTS = ("a diamond", "a circle", "the contour of a drop", "the contour o
 """The paper's nine prompts: half of every round's mining searches; the other half names random classes."""
 
 
-def mine(model, config: dict, outlines: list[np.ndarray], judge, names: list[str], rng: np.random.Generator,
-         args) -> tuple[np.ndarray, np.ndarray, Pairs]:
-    """Short race searches with the current model: their winners' drawings and the judge's soft targets, and
-    each winner beside its outline lit evenly (drawn as its search drew it: contour or lights)."""
-    from clipswarm_gcs.formation.layout import LayoutError, outline_layout
+def mine(model, config: dict, outlines: list[np.ndarray], judge, names: list[str], rng: np.random.Generator, args) -> tuple[np.ndarray, np.ndarray]:
+    """Short race searches with the current model: their winners' drawings and the judge's soft targets."""
     from clipswarm_gcs.formation.params import SearchParams
     from clipswarm_gcs.formation.render import Drawer
     from clipswarm_gcs.formation.scorers.bundled import scorer_from
     from clipswarm_gcs.formation.search import search
 
     scorer = scorer_from(copy.deepcopy(model), config, outlines, precision="fp32")  # it folds its copy
-    images, targets, pairs = [], [], Pairs()
+    images, targets = [], []
     half = args.mine_searches // 2
     prompts = [*map(str, rng.choice(MINE_PROMPTS, half)), *(f"a {names[k]}" for k in rng.integers(len(names) - 2, size=half))]
-    for i, prompt in enumerate(prompts):
-        contour, drawing = scorer.suggested_contour(prompt), ("contour", "lights")[i % 2]
-        params = SearchParams(robots=int(rng.choice([40, 70, 70])), contour=contour, drawing=drawing, method="race",
+    for prompt in prompts:
+        contour = scorer.suggested_contour(prompt)
+        params = SearchParams(robots=int(rng.choice([40, 70, 70])), contour=contour, method="race",
                               budget=args.mine_budget)
         found = []
         search(prompt, scorer, params, seed=int(rng.integers(1 << 30)), progress=lambda it: found.append(it.best_positions))
         forms = np.stack(found[4::2] or found[-1:])  # every other iteration's best from the fourth: distinct winners
         t = judge.soft_targets(judge.ious(forms, contour))
-        drawer = Drawer(IMAGE_SIZE, contour, drawing=drawing)
-        images.append(drawer.draw(forms).images.copy())
+        images.append(Drawer(IMAGE_SIZE, contour).draw(forms).images.copy())
         targets.append(t)
-        captions = [prompt, *scorer.rival_captions(prompt)]
-        for f in forms:
-            try:
-                even = outline_layout(f, contour)
-            except LayoutError:
-                continue
-            drawn = drawer.draw(np.stack([even, f])).images
-            pairs.even.append(drawn[0].copy())
-            pairs.found.append(drawn[1].copy())
-            pairs.captions.append(captions)
         own = scorer.vocabulary.find(prompt)[0]
-        print(f"  mined {prompt!r:28s} {contour:5s} {drawing:7s} own share {t[:, own].max():.2f}, judged "
-              f"{[names[j][:10] for j in t.argmax(1)][:4]}; {len(pairs.captions)} pairs", flush=True)
-    return np.concatenate(images), np.concatenate(targets), pairs
+        print(f"  mined {prompt!r:28s} {contour:5s} own share {t[:, own].max():.2f}, judged "
+              f"{[names[j][:10] for j in t.argmax(1)][:4]}", flush=True)
+    return np.concatenate(images), np.concatenate(targets)
 
 
 if __name__ == "__main__":

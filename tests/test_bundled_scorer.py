@@ -15,8 +15,8 @@ from safetensors.torch import load_file
 from clipswarm_gcs.formation.render import Drawer
 from clipswarm_gcs.formation.scorers import PRECISIONS, Scorer, openclip
 from clipswarm_gcs.formation.scorers.bundled import (CONFIG_PATH, RIVALS, SCORER_ID, UNK, WARM_SHAPES, WEIGHTS_PATH,
-                                                     WordTokenizer, build_model, load_bundled, read_config,
-                                                     read_outlines, scorer_from)
+                                                     build_model, load_bundled, read_config, read_outlines,
+                                                     scorer_from)
 from clipswarm_gcs.formation.scorers.openclip import ClipScorer
 from clipswarm_gcs.formation.shapes import SHAPES, normalize_polygon
 
@@ -68,9 +68,9 @@ def test_is_an_open_clip_model_behind_the_scorer_protocol(scorer):
     assert scores.shape == (3,) and np.isfinite(scores).all()
 
 
-def _trainer():
-    """scripts/train_shape_clip.py as a module."""
+def test_training_preprocessing_is_the_scorers(scorer):
     import importlib.util
+    import sys
     from pathlib import Path
 
     scripts = Path(__file__).parents[1] / "scripts"
@@ -79,31 +79,8 @@ def _trainer():
     train = importlib.util.module_from_spec(spec)
     sys.modules["train_shape_clip"] = train
     spec.loader.exec_module(train)
-    return train
-
-
-def test_training_preprocessing_is_the_scorers(scorer):
-    train = _trainer()
     images = Drawer(96, "alpha").draw(np.random.default_rng(1).uniform(0, 100, (2, 30, 2))).images.copy()
     torch.testing.assert_close(train.to_input(torch.from_numpy(images)), scorer.prepare(images), atol=1e-5, rtol=0)
-
-
-def test_the_trainers_pairs_rank_drawings_by_the_scorers_own_score(scorer):
-    """The pair hinge trains the run-time score itself (prompt against its rivals), on the unfolded model."""
-    import json
-
-    train = _trainer()
-    config = json.loads(CONFIG_PATH.read_text())
-    model = build_model(config["model_cfg"])
-    model.load_state_dict(load_file(str(WEIGHTS_PATH)))
-    model.eval()
-    tok = WordTokenizer(config["vocab"], 16)
-    images = Drawer(96, "hull", drawing="lights").draw(np.random.default_rng(2).uniform(0, 100, (3, 40, 2))).images.copy()
-    prompt = "the contour of a kite"
-    scorer.set_prompt(prompt)
-    with torch.no_grad():
-        ours = train.run_scores(model, tok, torch.from_numpy(images), [[prompt, *scorer.rival_captions(prompt)]] * 3)
-    np.testing.assert_allclose(ours.numpy(), scorer.score(images), atol=2e-4)
 
 
 def test_the_vocabulary_holds_the_geometric_shapes_and_thousands_of_names(scorer):
