@@ -102,6 +102,8 @@ def test_prompt_vocabulary_check(scorer):
     tok = scorer.tokenizer
     assert tok.encode("two cats") == tok.encode("two cat") and tok.encode("cats")[1] != tok.stoi[UNK]
     assert v.named_in("the letter K") == "letter K" and v.named_in("the number 7") == "number 7"
+    longest = max(v.names, key=lambda n: len(n.split()))
+    assert len(longest.split()) > 6 and v.named_in(f"a {longest}") == longest  # however many words a name has
     assert scorer.knows("A Diamond") and not scorer.knows("a zyzzyva")
     assert scorer.out_of_vocabulary_note("a diamond") is None
     note = scorer.out_of_vocabulary_note("a zyzzyva")

@@ -49,7 +49,6 @@ RIVALS = 48
 """Nearest shapes a prompt must beat (besides the negatives)."""
 WARM_SHAPES = 3
 """Nearest shapes whose drawings seed a search's first population (`known_shapes`)."""
-LONGEST_PHRASE = 6
 
 
 def prompt_words(text: str) -> list[str]:
@@ -120,6 +119,7 @@ class ShapeVocabulary:
             for p in ph:
                 self._lookup.setdefault(tuple(prompt_words(p)), k)  # the trainer gives each phrase one class
         self._words = {w for key in self._lookup for w in key}
+        self._longest = max(map(len, self._lookup), default=0)  # some names run to 8 words
 
     def __len__(self) -> int:
         return len(self.names)
@@ -127,7 +127,7 @@ class ShapeVocabulary:
     def find(self, prompt: str) -> tuple[int | None, int, int]:
         """(shape index, start, end): the shape the prompt names and at which of its words, or (None, 0, 0)."""
         w = [singular(word, self._words) for word in prompt_words(prompt)]
-        for n in range(min(LONGEST_PHRASE, len(w)), 0, -1):
+        for n in range(min(self._longest, len(w)), 0, -1):
             for i in range(len(w) - n + 1):
                 k = self._lookup.get(tuple(w[i:i + n]))
                 if k is not None:
