@@ -178,15 +178,20 @@ def flown_positions(rec: MissionRecord, plan: Plan, hz: float = 10.0) -> tuple[n
     if not spans:
         return np.zeros(0), np.zeros((0, len(tracks), 3))
     times = np.arange(min(a for a, _ in spans), max(b for _, b in spans), 1.0 / hz)
-    pos = np.full((len(times), len(tracks), 3), np.nan)
-    for i, track in enumerate(tracks):
-        if len(track) < 2:
-            continue
-        k = np.clip(np.searchsorted(track[:, 0], times), 1, len(track) - 1)
-        known = (times >= track[0, 0]) & (times <= track[-1, 0]) & (track[k, 0] - track[k - 1, 0] <= TRACK_GAP_S)
-        for axis in range(3):
-            pos[known, i, axis] = np.interp(times[known], track[:, 0], track[:, 1 + axis])
-    return times, pos
+    return times, np.stack([track_at(track, times) for track in tracks], axis=1)
+
+
+def track_at(track: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """A track's (t, x, y, z rows) positions at `times`, (len(times), 3): linear between samples, NaN outside
+    the track and across its gaps over TRACK_GAP_S (no position is made up across a lost link)."""
+    pos = np.full((len(times), 3), np.nan)
+    if len(track) < 2:
+        return pos
+    k = np.clip(np.searchsorted(track[:, 0], times), 1, len(track) - 1)
+    known = (times >= track[0, 0]) & (times <= track[-1, 0]) & (track[k, 0] - track[k - 1, 0] <= TRACK_GAP_S)
+    for axis in range(3):
+        pos[known, axis] = np.interp(times[known], track[:, 0], track[:, 1 + axis])
+    return pos
 
 
 def closest_flown(rec: MissionRecord, plan: Plan | None = None, hz: float = 10.0, chunk: int = 4_000_000

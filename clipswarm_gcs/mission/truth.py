@@ -28,7 +28,7 @@ import numpy as np
 from clipswarm_gcs import px4
 from clipswarm_gcs.errors import UserError
 from clipswarm_gcs.fleet_file import FleetConfig
-from clipswarm_gcs.mission.analysis import TRACK_GAP_S, require_plan
+from clipswarm_gcs.mission.analysis import require_plan, track_at
 from clipswarm_gcs.mission.record import MissionRecord, read_maybe_gzipped
 
 TRUTH_NAME = "truth.txt.gz"
@@ -88,15 +88,10 @@ def estimate_errors(rec: MissionRecord, truth: dict[int, np.ndarray], airborne_m
     `airborne_m` up: the part of the true tracking error no ground station sees."""
     out = {}
     for sid, true in truth.items():
-        est = rec.track(sid)
-        if len(est) < 2:
-            continue
-        k = np.clip(np.searchsorted(est[:, 0], true[:, 0]), 1, len(est) - 1)
-        seen = ((true[:, 0] >= est[0, 0]) & (true[:, 0] <= est[-1, 0]) & (est[k, 0] - est[k - 1, 0] <= TRACK_GAP_S)
-                & (-true[:, 3] > airborne_m))
+        at = track_at(rec.track(sid), true[:, 0])
+        seen = np.isfinite(at[:, 0]) & (-true[:, 3] > airborne_m)
         if not seen.any():
             continue
-        at = np.column_stack([np.interp(true[seen, 0], est[:, 0], est[:, a]) for a in (1, 2, 3)])
-        d = np.linalg.norm(at - true[seen, 1:4], axis=1)
+        d = np.linalg.norm(at[seen] - true[seen, 1:4], axis=1)
         out[sid] = (float(d.mean()), float(d.max()))
     return out
